@@ -1,0 +1,492 @@
+"""Scene files: TOML -> frozen dataclasses, every key checked.
+
+A scene file is read once on every rank (the same bytes, so the same result), checked in full,
+and turned into :class:`Config`. Any problem raises :class:`~cisph_par.errors.InputError` with a
+one-line message that names the key (``scene.dx: must be > 0, got -0.1``). Config strings are
+never evaluated: a value is either a TOML literal or, for ``--set``, parsed as a TOML literal.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+from .errors import InputError
+
+KERNELS = ("wendland_c2", "cubic", "quintic")
+PHASE_MODELS = {"liquid": ("incompressible",), "gas": ("isothermal",)}
+REFERENCE_MODELS = ("none", "rp_planar", "rp_circular", "rp_spherical", "rp_spherical_shell")
+SHAPE_KEYS = {
+    "box": ("lower", "upper"),
+    "circle": ("center", "radius"),
+    "sphere": ("center", "radius"),
+    "annulus": ("center", "r_inner", "r_outer"),
+    "shell": ("center", "r_inner", "r_outer"),
+    "polygon": ("file",),
+}
+LATTICES = ("square", "staggered")
+
+
+@dataclass(frozen=True)
+class Shape:
+    type: str
+    lower: Optional[tuple] = None
+    upper: Optional[tuple] = None
+    center: Optional[tuple] = None
+    radius: Optional[float] = None
+    r_inner: Optional[float] = None
+    r_outer: Optional[float] = None
+    file: Optional[str] = None
+
+
+@dataclass(frozen=True)
+class SceneSec:
+    name: str
+    dim: int
+    dx: float
+    kernel: str = "wendland_c2"
+    h_factor: float = 1.3
+    kernel_correction: bool = False
+
+
+@dataclass(frozen=True)
+class Domain:
+    lower: tuple
+    upper: tuple
+    periodic: tuple
+
+
+@dataclass(frozen=True)
+class Region:
+    phase: str
+    shape: Shape
+    velocity: tuple
+    velocity_gradient: Optional[tuple] = None   # G (dim x dim), u = G x
+    lattice: str = "square"
+
+
+@dataclass(frozen=True)
+class Wall:
+    shape: Shape
+    lattice: str = "square"
+
+
+@dataclass(frozen=True)
+class Phase:
+    name: str
+    model: str
+    rho: float
+    c: Optional[float] = None
+    nu: float = 0.0
+
+
+@dataclass(frozen=True)
+class Ambient:
+    p0: float
+    amplitude: float = 0.0
+    period: float = math.inf
+
+
+@dataclass(frozen=True)
+class TimeSec:
+    t_end: float
+    cfl: float = 0.25
+    output_interval: float = 1.0
+    dt_max: float = math.inf
+    dt_min: float = 1e-9
+
+
+@dataclass(frozen=True)
+class Reference:
+    model: str = "none"
+    R0: Optional[float] = None
+    R_inf: Optional[float] = None
+    P_B0: Optional[float] = None
+    window: Optional[tuple] = None
+
+
+@dataclass(frozen=True)
+class Solver:
+    ksp_type: str = "bcgs"
+    pc_type: str = "gamg"
+    rtol: float = 1e-8
+    atol: float = 1e-50
+    max_it: int = 1000
+
+
+@dataclass(frozen=True)
+class SurfaceTension:
+    sigma: float
+    model: str = "csf"
+
+
+@dataclass(frozen=True)
+class Output:
+    fields: tuple = ("x", "v", "p", "rho", "phase", "gid")
+    interval: Optional[float] = None
+    checkpoint_interval: Optional[float] = None
+
+
+@dataclass(frozen=True)
+class Physics:
+    gravity: Optional[tuple] = None
+
+
+@dataclass(frozen=True)
+class Config:
+    scene: SceneSec
+    domain: Domain
+    regions: tuple
+    walls: tuple
+    phases: dict
+    ambient: Ambient
+    time: TimeSec
+    reference: Reference
+    solver: Solver
+    output: Output
+    physics: Physics
+    surface_tension: Optional[SurfaceTension] = None
+    source: str = "<memory>"
+    raw: dict = field(default_factory=dict, compare=False, repr=False)
+
+
+# ----------------------------------------------------------------------------- checking helpers
+class _Table:
+    """A TOML table being consumed: every key must be taken, leftovers are unknown keys."""
+
+    def __init__(self, data: Any, path: str):
+        if not isinstance(data, dict):
+            raise InputError(f"{path}: must be a table, got {_tname(data)}")
+        self.data, self.path, self.seen = data, path, set()
+
+    def take(self, key: str, kind: Callable, default: Any = ..., check=None):
+        name = f"{self.path}.{key}" if self.path else key
+        self.seen.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise InputError(f"{name}: required key is missing")
+            return default
+        value = kind(self.data[key], name)
+        if check is not None:
+            problem = check(value)
+            if problem:
+                raise InputError(f"{name}: {problem}, got {self.data[key]!r}")
+        return value
+
+    def done(self) -> None:
+        extra = sorted(set(self.data) - self.seen)
+        if extra:
+            name = f"{self.path}.{extra[0]}" if self.path else extra[0]
+            raise InputError(f"{name}: unknown key")
+
+
+def _tname(v: Any) -> str:
+    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
+            list: "an array", dict: "a table"}.get(type(v), type(v).__name__)
+
+
+def _float(v: Any, name: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise InputError(f"{name}: must be a number, got {_tname(v)} {v!r}")
+    if not math.isfinite(v) and not (isinstance(v, float) and v == math.inf):
+        raise InputError(f"{name}: must be finite, got {v!r}")
+    return float(v)
+
+
+def _int(v: Any, name: str) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise InputError(f"{name}: must be an integer, got {_tname(v)} {v!r}")
+    return v
+
+
+def _str(v: Any, name: str) -> str:
+    if not isinstance(v, str):
+        raise InputError(f"{name}: must be a string, got {_tname(v)} {v!r}")
+    return v
+
+
+def _bool(v: Any, name: str) -> bool:
+    if not isinstance(v, bool):
+        raise InputError(f"{name}: must be true or false, got {_tname(v)} {v!r}")
+    return v
+
+
+def _vec(n: int, item=_float):
+    def kind(v: Any, name: str) -> tuple:
+        if not isinstance(v, list) or len(v) != n:
+            raise InputError(f"{name}: must be an array of {n} values, got {v!r}")
+        return tuple(item(x, f"{name}[{k}]") for k, x in enumerate(v))
+    return kind
+
+
+def _positive(v):
+    return None if v > 0 else "must be > 0"
+
+
+def _nonneg(v):
+    return None if v >= 0 else "must be >= 0"
+
+
+def _one_of(choices):
+    return lambda v: None if v in choices else f"must be one of {', '.join(map(str, choices))}"
+
+
+# ----------------------------------------------------------------------------- sections
+def _shape(data: Any, path: str, dim: int, base: Path) -> Shape:
+    t = _Table(data, path)
+    kind = t.take("type", _str, check=_one_of(tuple(SHAPE_KEYS)))
+    if kind in ("circle", "annulus", "polygon") and dim != 2:
+        raise InputError(f"{path}.type: shape '{kind}' needs dim = 2, the scene has dim = {dim}")
+    if kind in ("sphere", "shell") and dim != 3:
+        raise InputError(f"{path}.type: shape '{kind}' needs dim = 3, the scene has dim = {dim}")
+    vals: dict = {}
+    for key in SHAPE_KEYS[kind]:
+        if key in ("lower", "upper", "center"):
+            vals[key] = t.take(key, _vec(dim))
+        elif key == "file":
+            fname = t.take(key, _str)
+            p = (base / fname) if not Path(fname).is_absolute() else Path(fname)
+            if not p.is_file():
+                raise InputError(f"{path}.file: mesh file '{fname}' does not exist")
+            vals[key] = str(p)
+        else:
+            vals[key] = t.take(key, _float, check=_positive)
+    t.done()
+    if kind == "box" and any(lo >= up for lo, up in zip(vals["lower"], vals["upper"])):
+        raise InputError(f"{path}: lower must be below upper in every direction")
+    if kind in ("annulus", "shell") and vals["r_inner"] >= vals["r_outer"]:
+        raise InputError(f"{path}: r_inner must be smaller than r_outer")
+    return Shape(type=kind, **vals)
+
+
+def shape_bounds(s: Shape, dim: int) -> tuple:
+    """Axis-aligned bounding box (lower, upper) of a shape; polygons read their mesh."""
+    if s.type == "box":
+        return s.lower, s.upper
+    if s.type == "polygon":
+        from .scene import polygon_vertices
+        v = polygon_vertices(s.file)
+        return tuple(v.min(axis=0)), tuple(v.max(axis=0))
+    r = s.radius if s.radius is not None else s.r_outer
+    return tuple(c - r for c in s.center), tuple(c + r for c in s.center)
+
+
+def _scene(raw: dict, base: Path) -> tuple:
+    s = _Table(raw.get("scene", ...) if "scene" in raw else _missing("scene"), "scene")
+    scene = SceneSec(
+        name=s.take("name", _str),
+        dim=s.take("dim", _int, check=_one_of((2, 3))),
+        dx=s.take("dx", _float, check=_positive),
+        kernel=s.take("kernel", _str, "wendland_c2", _one_of(KERNELS)),
+        h_factor=s.take("h_factor", _float, 1.3,
+                        lambda v: None if 0.5 <= v <= 4 else "must lie in [0.5, 4]"),
+        kernel_correction=s.take("kernel_correction", _bool, False))
+    s.done()
+    dim = scene.dim
+    d = _Table(raw["domain"] if "domain" in raw else _missing("domain"), "domain")
+    lower = d.take("lower", _vec(dim))
+    upper = d.take("upper", _vec(dim))
+    periodic = d.take("periodic", _vec(dim, _bool), (False,) * dim)
+    d.done()
+    if any(lo >= up for lo, up in zip(lower, upper)):
+        raise InputError("domain: lower must be below upper in every direction")
+    return scene, Domain(lower, upper, periodic)
+
+
+def _missing(key: str):
+    raise InputError(f"{key}: required table is missing")
+
+
+def _phases(raw: dict) -> dict:
+    if "phase" not in raw:
+        _missing("phase")
+    tab = _Table(raw["phase"], "phase")
+    out = {}
+    for name in tab.data:
+        tab.seen.add(name)
+        if name not in PHASE_MODELS:
+            raise InputError(f"phase.{name}: unknown phase, must be one of liquid, gas")
+        p = _Table(tab.data[name], f"phase.{name}")
+        model = p.take("model", _str, check=_one_of(PHASE_MODELS[name]))
+        rho = p.take("rho", _float, check=_positive)
+        c = p.take("c", _float, check=_positive) if model == "isothermal" else None
+        nu = p.take("nu", _float, 0.0, _nonneg)
+        p.done()
+        out[name] = Phase(name, model, rho, c, nu)
+    return out
+
+
+def _regions(raw: dict, dim: int, domain: Domain, phases: dict, base: Path) -> tuple:
+    items = raw.get("region", [])
+    if not isinstance(items, list):
+        raise InputError("region: must be an array of tables ([[region]])")
+    out = []
+    for k, item in enumerate(items):
+        path = f"region[{k}]"
+        t = _Table(item, path)
+        phase = t.take("phase", _str, check=_one_of(tuple(phases) or ("<no phases>",)))
+        shape = _shape(t.take("shape", lambda v, n: v), f"{path}.shape", dim, base)
+        vel = t.take("velocity", _vec(dim), (0.0,) * dim)
+        grad = t.take("velocity_gradient", _vec(dim, _vec(dim)), None)
+        lattice = t.take("lattice", _str, "square", _one_of(LATTICES))
+        t.done()
+        lo, up = shape_bounds(shape, dim)
+        eps = 1e-9 * max(abs(u - l) for l, u in zip(domain.lower, domain.upper))
+        if any(a < dl - eps or b > du + eps
+               for a, b, dl, du in zip(lo, up, domain.lower, domain.upper)):
+            raise InputError(f"{path}.shape: region lies (partly) outside the domain "
+                             f"{list(domain.lower)}..{list(domain.upper)}")
+        out.append(Region(phase, shape, vel, grad, lattice))
+    return tuple(out)
+
+
+def _walls(raw: dict, dim: int, base: Path) -> tuple:
+    items = raw.get("wall", [])
+    if not isinstance(items, list):
+        raise InputError("wall: must be an array of tables ([[wall]])")
+    out = []
+    for k, item in enumerate(items):
+        t = _Table(item, f"wall[{k}]")
+        shape = _shape(t.take("shape", lambda v, n: v), f"wall[{k}].shape", dim, base)
+        lattice = t.take("lattice", _str, "square", _one_of(LATTICES))
+        t.done()
+        out.append(Wall(shape, lattice))
+    return tuple(out)
+
+
+def _section(raw: dict, key: str, cls, spec: dict, required: bool = False):
+    """Generic flat section: spec maps key -> (kind, default, check)."""
+    if key not in raw:
+        if required:
+            _missing(key)
+        return None
+    t = _Table(raw[key], key)
+    vals = {k: t.take(k, kind, default, check) for k, (kind, default, check) in spec.items()}
+    t.done()
+    return cls(**vals)
+
+
+def _window(v: Any, name: str) -> tuple:
+    w = _vec(2)(v, name)
+    if not w[0] < w[1]:
+        raise InputError(f"{name}: must be [t0, t1] with t0 < t1, got {v!r}")
+    return w
+
+
+def _optional_sections(raw: dict, dim: int) -> dict:
+    amb = _section(raw, "ambient", Ambient, {
+        "p0": (_float, ..., None), "amplitude": (_float, 0.0, None),
+        "period": (_float, math.inf, _positive)}, required=True)
+    if amb.amplitude != 0.0 and not math.isfinite(amb.period):
+        raise InputError("ambient.period: required when ambient.amplitude is not 0")
+    time = _section(raw, "time", TimeSec, {
+        "t_end": (_float, ..., _positive), "cfl": (_float, 0.25, _positive),
+        "output_interval": (_float, 1.0, _positive), "dt_max": (_float, math.inf, _positive),
+        "dt_min": (_float, 1e-9, _positive)}, required=True)
+    ref = _section(raw, "reference", Reference, {
+        "model": (_str, "none", _one_of(REFERENCE_MODELS)), "R0": (_float, None, _positive),
+        "R_inf": (_float, None, _positive), "P_B0": (_float, None, _positive),
+        "window": (_window, None, None)}) or Reference()
+    if ref.model != "none" and ref.R0 is None:
+        raise InputError("reference.R0: required when reference.model is not 'none'")
+    if ref.model in ("rp_planar", "rp_circular", "rp_spherical_shell") and ref.R_inf is None:
+        raise InputError(f"reference.R_inf: required for reference.model = '{ref.model}'")
+    solver = _section(raw, "solver", Solver, {
+        "ksp_type": (_str, "bcgs", None), "pc_type": (_str, "gamg", None),
+        "rtol": (_float, 1e-8, _positive), "atol": (_float, 1e-50, _positive),
+        "max_it": (_int, 1000, _positive)}) or Solver()
+    st = _section(raw, "surface_tension", SurfaceTension, {
+        "sigma": (_float, ..., _nonneg), "model": (_str, "csf", _one_of(("csf", "adami")))})
+    out = _section(raw, "output", Output, {
+        "fields": (lambda v, n: tuple(_str(x, f"{n}[{k}]") for k, x in enumerate(
+            v if isinstance(v, list) else _bad_list(n, v))), Output.fields, None),
+        "interval": (_float, None, _positive),
+        "checkpoint_interval": (_float, None, _positive)}) or Output()
+    phys = _section(raw, "physics", Physics, {"gravity": (_vec(dim), None, None)}) or Physics()
+    return dict(ambient=amb, time=time, reference=ref, solver=solver, surface_tension=st,
+                output=out, physics=phys)
+
+
+def _bad_list(name: str, v: Any):
+    raise InputError(f"{name}: must be an array of strings, got {v!r}")
+
+
+TOP_KEYS = ("scene", "domain", "region", "wall", "phase", "ambient", "time", "reference",
+            "solver", "surface_tension", "output", "physics")
+
+
+def from_dict(raw: dict, source: str = "<memory>", base: Path = Path(".")) -> Config:
+    """Check a parsed scene table in full and build the :class:`Config`."""
+    for key in raw:
+        if key not in TOP_KEYS:
+            raise InputError(f"{key}: unknown key (top level)")
+    scene, domain = _scene(raw, base)
+    phases = _phases(raw)
+    regions = _regions(raw, scene.dim, domain, phases, base)
+    if not regions:
+        raise InputError("region: the scene has no regions, so no particles")
+    walls = _walls(raw, scene.dim, base)
+    used = {r.phase for r in regions}
+    for name in used:
+        if name not in phases:
+            raise InputError(f"phase.{name}: a region uses phase '{name}' but it is not defined")
+    rest = _optional_sections(raw, scene.dim)
+    return Config(scene=scene, domain=domain, regions=regions, walls=walls, phases=phases,
+                  source=source, raw=raw, **rest)
+
+
+# ----------------------------------------------------------------------------- overrides
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: a TOML literal (``0.1``, ``true``, ``[0, 1]``, ``"a"``) or a bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_override(raw: dict, assignment: str) -> None:
+    """Apply ``key.sub=value`` to a raw table in place; ``region.1.phase=gas`` indexes arrays."""
+    if "=" not in assignment:
+        raise InputError(f"--set {assignment}: must be key=value")
+    key, text = assignment.split("=", 1)
+    parts = [p for p in key.strip().split(".")]
+    if not parts or any(not p for p in parts):
+        raise InputError(f"--set {assignment}: bad key '{key}'")
+    node: Any = raw
+    for k, part in enumerate(parts[:-1]):
+        name = ".".join(parts[:k + 1])
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise InputError(f"--set {key}: '{name}' is not an index of the array")
+            node = node[int(part)]
+        elif isinstance(node, dict):
+            node = node.setdefault(part, {})
+        else:
+            raise InputError(f"--set {key}: '{'.'.join(parts[:k])}' is not a table")
+    last = parts[-1]
+    if isinstance(node, list):
+        if not last.isdigit() or int(last) >= len(node):
+            raise InputError(f"--set {key}: '{last}' is not an index of the array")
+        node[int(last)] = parse_value(text.strip())
+    elif isinstance(node, dict):
+        node[last] = parse_value(text.strip())
+    else:
+        raise InputError(f"--set {key}: '{'.'.join(parts[:-1])}' is not a table")
+
+
+def load(path: str | Path, overrides: tuple = ()) -> Config:
+    """Read, override and check a scene file. Raises InputError with a one-line message."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{path}: scene file does not exist")
+    try:
+        raw = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML ({str(exc).splitlines()[0]})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text file") from None
+    for a in overrides:
+        apply_override(raw, a)
+    return from_dict(raw, source=str(p), base=p.parent)

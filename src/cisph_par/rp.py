@@ -1,0 +1,352 @@
+"""Rayleigh–Plesset references for a gas bubble in an incompressible liquid (paper, sec. 3.1).
+
+Four models, all with an isothermal gas ``P_B = P_B0 (R0/R)^d`` (``d`` = 1, 2, 3):
+
+* ``rp_planar``          eq. 16, ``R'' = (P_B - P_inf) / (rho_L H)``, slab thickness ``H = R_inf0 - R0``
+  constant (the free surface moves with the slab).
+* ``rp_circular``        eq. 15 with surface tension ``S/R`` (2D Young–Laplace); the outer radius
+  follows liquid-area conservation ``R_inf^2 = R_inf0^2 - R0^2 + R^2`` (DESIGN.md).
+* ``rp_spherical``       eq. 7, unbounded liquid, viscosity ``4 nu R'/R`` and tension ``2S/R``.
+* ``rp_spherical_shell`` eq. 8, a liquid shell ``R < r < R_inf``, ``R_inf^3 = R_inf0^3 - R0^3 + R^3``.
+
+Beyond the paper: the circular and shell equations carry the liquid viscosity as well. For a
+radial potential flow the viscous stress is divergence-free in the bulk and enters only through
+the normal-stress balance on the two surfaces, ``2 mu du/dr`` (DESIGN: the SPH liquid may be
+given a small ``nu``); with ``nu_L = 0`` the printed equations are recovered exactly. Surface
+tension acts on the bubble interface only, as in the paper (the free surface is where the SPH
+imposes ``P_inf``).
+
+The paper integrates with classical RK4 (``method="rk4"``); ``method="adaptive"`` is scipy's
+DOP853 with tight tolerances, the independent check used by the tests.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Optional
+
+import numpy as np
+
+from .errors import InputError
+
+MODELS = ("rp_planar", "rp_circular", "rp_spherical", "rp_spherical_shell")
+# Isothermal exponent: P_B V = const with V ~ R^d.
+_DIM = {"rp_planar": 1, "rp_circular": 2, "rp_spherical": 3, "rp_spherical_shell": 3}
+
+
+@dataclass(frozen=True)
+class AmbientPressure:
+    """``P_inf(t) = p0 + amplitude sin(2 pi t / period)`` (paper eqs. 17, 22); constant if period is inf."""
+
+    p0: float
+    amplitude: float = 0.0
+    period: float = math.inf
+
+    def __call__(self, t: Any) -> Any:
+        """Vectorized: ``t`` may be a float or an array."""
+        if self.amplitude == 0.0 or not math.isfinite(self.period):
+            return self.p0 + 0.0 * np.asarray(t, dtype=float)
+        return self.p0 + self.amplitude * np.sin(2.0 * np.pi * np.asarray(t, dtype=float) / self.period)
+
+    def scalar(self, t: float) -> float:
+        """Scalar form for the RK4 loop (math.sin is ~10x cheaper than numpy on a float)."""
+        if self.amplitude == 0.0 or not math.isfinite(self.period):
+            return self.p0
+        return self.p0 + self.amplitude * math.sin(2.0 * math.pi * t / self.period)
+
+    @property
+    def frequency(self) -> Optional[float]:
+        """Forcing frequency ``1/period`` in Hz, or None when the pressure is constant."""
+        if self.amplitude == 0.0 or not math.isfinite(self.period) or self.period <= 0.0:
+            return None
+        return 1.0 / self.period
+
+
+@dataclass(frozen=True)
+class RPProblem:
+    """One Rayleigh–Plesset problem. ``R_init`` (default ``R0``) perturbs the start; ``P_B``
+    always refers to ``R0``: ``P_B = P_B0 (R0/R)^d``."""
+
+    model: str
+    R0: float
+    R_inf0: Optional[float]
+    P_B0: float
+    rho_L: float
+    p_inf: AmbientPressure
+    S: float = 0.0
+    nu_L: float = 0.0
+    dRdt0: float = 0.0
+    R_init: Optional[float] = None
+
+    def __post_init__(self) -> None:
+        if self.model not in MODELS:
+            raise InputError(f"reference.model: unknown model {self.model!r} (one of {', '.join(MODELS)})")
+        if not (self.R0 > 0.0 and self.rho_L > 0.0 and self.P_B0 > 0.0):
+            raise InputError("reference: R0, rho_L and P_B0 must be positive")
+        if self.model != "rp_spherical" and (self.R_inf0 is None or not self.R_inf0 > self.R0):
+            raise InputError(f"reference.R_inf: {self.model} needs R_inf > R0 (got {self.R_inf0})")
+
+    @property
+    def dim(self) -> int:
+        """Isothermal exponent d (planar 1, circular 2, spherical 3)."""
+        return _DIM[self.model]
+
+    @property
+    def r_start(self) -> float:
+        """Initial radius: ``R_init`` if given, else ``R0``."""
+        return self.R0 if self.R_init is None else float(self.R_init)
+
+
+@dataclass
+class RPSolution:
+    """Samples of one RP solution; ``dense`` is the adaptive integrator's interpolant (or None)."""
+
+    t: np.ndarray
+    R: np.ndarray
+    dRdt: np.ndarray
+    P_B: np.ndarray
+    P_inf: np.ndarray
+    method: str = "rk4"
+    dense: Optional[Callable[[Any], np.ndarray]] = field(default=None, repr=False)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The CSV columns, in the order of the series contract (t, R, P_B, P_inf), then dRdt."""
+        return {"t": self.t, "R": self.R, "P_B": self.P_B, "P_inf": self.P_inf, "dRdt": self.dRdt}
+
+
+def bubble_pressure(problem: RPProblem, R: Any) -> Any:
+    """Isothermal gas, ``P_B = P_B0 (R0/R)^d``."""
+    return problem.P_B0 * (problem.R0 / np.asarray(R, dtype=float)) ** problem.dim
+
+
+def _acceleration(problem: RPProblem) -> Callable[[float, float, float], float]:
+    """``R''(t, R, R')`` for the problem's model, as a scalar closure (the RK4 hot path)."""
+    m, R0 = problem.model, problem.R0
+    pb0, rho, S, nu, pinf = problem.P_B0, problem.rho_L, problem.S, problem.nu_L, problem.p_inf.scalar
+    if m == "rp_planar":
+        H = problem.R_inf0 - R0  # slab thickness, constant (eq. 16)
+
+        def acc(t: float, R: float, V: float) -> float:
+            return (pb0 * R0 / R - pinf(t)) / (rho * H)
+    elif m == "rp_circular":
+        c2 = problem.R_inf0 ** 2 - R0 ** 2  # liquid area / pi
+
+        def acc(t: float, R: float, V: float) -> float:
+            ri2 = c2 + R * R
+            lg = 0.5 * math.log(ri2 / (R * R))  # ln(R_inf/R)
+            # Normal stress on both surfaces: 2 mu du/dr with u = R R'/r.
+            visc = 2.0 * nu * V * (1.0 / R - R / ri2)
+            num = ((pb0 * (R0 / R) ** 2 - pinf(t)) / rho - S / (rho * R) - visc
+                   - (R * R / ri2 - 1.0) * 0.5 * V * V - V * V * lg)
+            return num / (R * lg)
+    elif m == "rp_spherical":
+        def acc(t: float, R: float, V: float) -> float:
+            num = (pb0 * (R0 / R) ** 3 - pinf(t)) / rho - 4.0 * nu * V / R - 2.0 * S / (rho * R)
+            return (num - 1.5 * V * V) / R
+    else:
+        c3 = problem.R_inf0 ** 3 - R0 ** 3  # liquid volume * 3/(4 pi)
+
+        def acc(t: float, R: float, V: float) -> float:
+            ri = (c3 + R ** 3) ** (1.0 / 3.0)
+            # Normal stress 2 mu du/dr with u = R^2 R'/r^2 at r = R and r = R_inf.
+            visc = 4.0 * nu * V * (1.0 / R - R * R / ri ** 3)
+            num = ((pb0 * (R0 / R) ** 3 - pinf(t)) / rho - 2.0 * S / (rho * R) - visc
+                   - ((R / ri) ** 4 - 1.0) * 0.5 * V * V)
+            return (num * ri / (ri - R) - 2.0 * V * V) / R
+    return acc
+
+
+def _default_dt(problem: RPProblem) -> float:
+    """A step resolving both the natural and the forcing period by 2000 steps (RK4 error ~1e-12)."""
+    periods = [1.0 / natural_frequency(problem, damped=False)]
+    if problem.p_inf.frequency is not None:
+        periods.append(problem.p_inf.period)
+    return min(periods) / 2000.0
+
+
+def _rk4(problem: RPProblem, t_end: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Classical RK4 on ``y = (R, R')`` with ``n = ceil(t_end/dt)`` equal steps ending at t_end."""
+    n = max(1, int(math.ceil(t_end / dt - 1e-9)))
+    h = t_end / n
+    acc = _acceleration(problem)
+    R = np.empty(n + 1)
+    V = np.empty(n + 1)
+    r, v = problem.r_start, float(problem.dRdt0)
+    R[0], V[0] = r, v
+    for i in range(n):
+        t = i * h
+        k1r, k1v = v, acc(t, r, v)
+        k2r, k2v = v + 0.5 * h * k1v, acc(t + 0.5 * h, r + 0.5 * h * k1r, v + 0.5 * h * k1v)
+        k3r, k3v = v + 0.5 * h * k2v, acc(t + 0.5 * h, r + 0.5 * h * k2r, v + 0.5 * h * k2v)
+        k4r, k4v = v + h * k3v, acc(t + h, r + h * k3r, v + h * k3v)
+        r += h / 6.0 * (k1r + 2.0 * k2r + 2.0 * k3r + k4r)
+        v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+        if not (r > 0.0 and math.isfinite(v)):
+            raise ValueError(f"RP solution collapsed (R = {r:g}) at t = {t + h:g}")
+        R[i + 1], V[i + 1] = r, v
+    return np.linspace(0.0, t_end, n + 1), R, V
+
+
+def _adaptive(problem: RPProblem, t_end: float, t_eval: np.ndarray) -> tuple[np.ndarray, np.ndarray, Any]:
+    """DOP853 with rtol 1e-12 and absolute tolerances scaled by R0 and R0*omega."""
+    from scipy.integrate import solve_ivp
+
+    acc = _acceleration(problem)
+    omega = 2.0 * math.pi * natural_frequency(problem, damped=False)
+    atol = [1e-14 * problem.R0, 1e-14 * problem.R0 * omega]
+    sol = solve_ivp(lambda t, y: (y[1], acc(t, y[0], y[1])), (0.0, t_end),
+                    [problem.r_start, float(problem.dRdt0)], method="DOP853",
+                    rtol=1e-12, atol=atol, dense_output=True)
+    if not sol.success:
+        raise ValueError(f"adaptive RP integration failed: {sol.message}")
+    y = sol.sol(t_eval)
+    return y[0], y[1], sol.sol
+
+
+def solve(problem: RPProblem, t_end: float, dt: Optional[float] = None, method: str = "rk4") -> RPSolution:
+    """Integrate the problem's RP equation on ``[0, t_end]``.
+
+    ``method="rk4"``: classical fourth-order Runge–Kutta (as in the paper, sec. 3.1) at the step
+    ``dt`` (adjusted down so that the last step lands on ``t_end``). ``method="adaptive"``: DOP853,
+    rtol 1e-12, sampled from its dense output on the same grid.
+    """
+    if not t_end > 0.0:
+        raise ValueError(f"t_end must be positive (got {t_end})")
+    dt = _default_dt(problem) if dt is None else float(dt)
+    if method == "rk4":
+        t, R, V = _rk4(problem, t_end, dt)
+        dense = None
+    elif method == "adaptive":
+        n = max(1, int(math.ceil(t_end / dt - 1e-9)))
+        t = np.linspace(0.0, t_end, n + 1)
+        R, V, dense = _adaptive(problem, t_end, t)
+    else:
+        raise ValueError(f"unknown method {method!r} (rk4 or adaptive)")
+    return RPSolution(t=t, R=R, dRdt=V, P_B=bubble_pressure(problem, R), P_inf=problem.p_inf(t),
+                      method=method, dense=dense)
+
+
+def _linear_coefficients(problem: RPProblem) -> tuple[float, float]:
+    """``(omega0^2, 2 beta)`` of the linearisation ``x'' + 2 beta x' + omega0^2 x = 0`` about R0."""
+    m, R0, pb0, rho, S, nu = problem.model, problem.R0, problem.P_B0, problem.rho_L, problem.S, problem.nu_L
+    if m == "rp_planar":
+        H = problem.R_inf0 - R0
+        return pb0 / (rho * H * R0), 0.0                                   # eq. 20
+    if m == "rp_circular":
+        lg = math.log(problem.R_inf0 / R0)
+        w2 = (2.0 * pb0 - S / R0) / (rho * R0 ** 2 * lg)                   # eq. 25 with S, ln(R_inf0/R0)
+        return w2, 2.0 * nu * (1.0 / R0 - R0 / problem.R_inf0 ** 2) / (R0 * lg)
+    w2 = (3.0 * pb0 - 2.0 * S / R0) / (rho * R0 ** 2)                      # Minnaert with tension
+    damp = 4.0 * nu / R0 ** 2
+    if m == "rp_spherical_shell":
+        g = problem.R_inf0 / (problem.R_inf0 - R0)
+        w2 *= g
+        damp = 4.0 * nu * (1.0 / R0 - R0 ** 2 / problem.R_inf0 ** 3) * g / R0
+    return w2, damp
+
+
+def natural_frequency(problem: RPProblem, damped: bool = True) -> float:
+    """Linear natural frequency ``f = omega/(2 pi)`` in Hz about ``R0`` at ``P_inf(0)``.
+
+    * planar (eq. 21):     ``omega^2 = P_B0 / (rho_L H R0)``
+    * circular (eq. 15 linearised; eq. 26 inverts the log and drops S):
+      ``omega^2 = (2 P_B0 - S/R0) / (rho_L R0^2 ln(R_inf0/R0))``
+    * spherical (Minnaert with tension): ``omega^2 = (3 P_B0 - 2S/R0) / (rho_L R0^2)``
+    * spherical shell (eq. 8 linearised): the spherical value times ``R_inf0 / (R_inf0 - R0)``
+
+    With viscosity, ``damped=True`` returns the observed frequency ``sqrt(omega0^2 - beta^2)``
+    of ``x'' + 2 beta x' + omega0^2 x = 0`` (``2 beta = 4 nu / R0^2`` for eq. 7).
+    The equilibrium assumed is ``P_B0 = P_inf(0) + (d-1) S / R0``.
+    """
+    w2, two_beta = _linear_coefficients(problem)
+    if damped:
+        w2 -= 0.25 * two_beta ** 2
+    if not w2 > 0.0:
+        raise ValueError(f"{problem.model}: no oscillation (omega^2 = {w2:g})")
+    return math.sqrt(w2) / (2.0 * math.pi)
+
+
+def planar_gas_inertia_frequency(R0: float, H: float, rho_L: float, rho_g: float, c: float) -> float:
+    """Planar bubble with gas inertia (not in the paper; DESIGN.md): smallest root of ``x tan x = mu``.
+
+    The gas column ``0 < y < R0`` (wall at 0) carries a linear acoustic standing wave
+    ``p' = A cos(k y)``; the slab obeys ``rho_L H X'' = p'(R0)``. Then ``x = omega R0 / c`` solves
+    ``x tan x = mu``, ``mu = rho_g R0 / (rho_L H)``; as ``mu -> 0``, ``x^2 -> mu`` and
+    ``omega^2 -> rho_g c^2 / (rho_L H R0)``, eq. 21. Returns ``f = omega/(2 pi)`` in Hz.
+    """
+    from scipy.optimize import brentq
+
+    mu = rho_g * R0 / (rho_L * H)
+    if not (mu > 0.0 and c > 0.0):
+        raise ValueError("planar_gas_inertia_frequency: need positive densities, lengths and c")
+    # x sin x - mu cos x: -mu at 0, pi/2 at pi/2, increasing: one root, no tan() poles.
+    x = brentq(lambda x: x * math.sin(x) - mu * math.cos(x), 0.0, 0.5 * math.pi, xtol=1e-15, rtol=4e-16)
+    return x * c / R0 / (2.0 * math.pi)
+
+
+def energy(problem: RPProblem, R: Any, dRdt: Any) -> Any:
+    """Mechanical energy, conserved when ``P_inf = p0`` is constant and ``nu_L = 0``.
+
+    With ``V = R^d`` up to a factor (isothermal work ``-P_B0 V0 ln(V/V0)``):
+
+    * planar, per unit width:  ``E = rho_L H R'^2 / 2 - P_B0 R0 ln(R/R0) + p0 (R - R0)``
+    * circular, per unit depth: ``E = pi rho_L R^2 R'^2 ln(R_inf/R) - 2 pi P_B0 R0^2 ln(R/R0)
+      + pi p0 (R^2 - R0^2) + 2 pi S (R - R0)``, ``R_inf^2 = R_inf0^2 - R0^2 + R^2``;
+      its time derivative vanishes exactly on eq. 15, a check on eq. 15's extra terms.
+    * spherical: ``E = 2 pi rho_L R^3 R'^2 - 4 pi P_B0 R0^3 ln(R/R0) + 4/3 pi p0 (R^3 - R0^3)
+      + 4 pi S (R^2 - R0^2)``; the shell replaces ``R^3`` in the kinetic term by
+      ``R^4 (1/R - 1/R_inf)``, ``R_inf^3 = R_inf0^3 - R0^3 + R^3``.
+    """
+    R = np.asarray(R, dtype=float)
+    V = np.asarray(dRdt, dtype=float)
+    R0, pb0, rho, S, p0 = problem.R0, problem.P_B0, problem.rho_L, problem.S, problem.p_inf.p0
+    lr = np.log(R / R0)
+    if problem.model == "rp_planar":
+        H = problem.R_inf0 - R0
+        return 0.5 * rho * H * V ** 2 - pb0 * R0 * lr + p0 * (R - R0)
+    if problem.model == "rp_circular":
+        ri2 = problem.R_inf0 ** 2 - R0 ** 2 + R ** 2
+        kin = math.pi * rho * R ** 2 * V ** 2 * 0.5 * np.log(ri2 / R ** 2)
+        return kin - 2 * math.pi * pb0 * R0 ** 2 * lr + math.pi * p0 * (R ** 2 - R0 ** 2) + 2 * math.pi * S * (R - R0)
+    if problem.model == "rp_spherical":
+        kin = 2.0 * math.pi * rho * R ** 3 * V ** 2
+    else:
+        ri = (problem.R_inf0 ** 3 - R0 ** 3 + R ** 3) ** (1.0 / 3.0)
+        kin = 2.0 * math.pi * rho * R ** 4 * (1.0 / R - 1.0 / ri) * V ** 2
+    return (kin - 4 * math.pi * pb0 * R0 ** 3 * lr + 4.0 / 3.0 * math.pi * p0 * (R ** 3 - R0 ** 3)
+            + 4 * math.pi * S * (R ** 2 - R0 ** 2))
+
+
+def _liquid_and_gas(phases: Any) -> tuple[Any, Any]:
+    """The scene's liquid (incompressible) and gas (isothermal) phases, by model, else by name."""
+    items = dict(phases).items()
+    liquid = next((p for _, p in items if getattr(p, "model", "") == "incompressible"), None)
+    gas = next((p for _, p in items if getattr(p, "model", "") == "isothermal"), None)
+    liquid = liquid if liquid is not None else dict(phases).get("liquid")
+    gas = gas if gas is not None else dict(phases).get("gas")
+    return liquid, gas
+
+
+def problem_from_config(cfg: Any) -> Optional[RPProblem]:
+    """The scene's RP problem (``[reference]``, ``[ambient]``, phases, surface tension), or None
+    when ``reference.model = "none"``. ``P_B0`` defaults to the gas phase's ``rho c^2``."""
+    ref = cfg.reference
+    if ref.model in (None, "none"):
+        return None
+    liquid, gas = _liquid_and_gas(cfg.phases)
+    if liquid is None:
+        raise InputError("reference: the scene has no incompressible (liquid) phase")
+    P_B0 = ref.P_B0
+    if P_B0 is None:
+        if gas is None or getattr(gas, "c", None) is None:
+            raise InputError("reference.P_B0: not given and the scene has no isothermal gas phase")
+        P_B0 = gas.rho * gas.c ** 2
+    st = getattr(cfg, "surface_tension", None)
+    amb = cfg.ambient
+    period = amb.period if amb.period else math.inf
+    return RPProblem(model=ref.model, R0=float(ref.R0),
+                     R_inf0=None if ref.R_inf is None else float(ref.R_inf),
+                     P_B0=float(P_B0), rho_L=float(liquid.rho),
+                     p_inf=AmbientPressure(float(amb.p0), float(amb.amplitude or 0.0), float(period)),
+                     S=0.0 if st is None else float(st.sigma),
+                     nu_L=float(getattr(liquid, "nu", 0.0) or 0.0))

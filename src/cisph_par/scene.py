@@ -1,0 +1,145 @@
+"""Regions and shapes -> initial particles on a lattice; walls as layers of fixed particles.
+
+Every region is filled on a lattice of spacing ``dx`` aligned with the domain's lower corner
+(cell-centred, so a box of height ``H`` holds exactly ``H/dx`` rows and the initial gas volume
+is exact). A later region cuts its shape out of the earlier ones (a bubble inside a liquid
+block). The result is the same on every rank: the whole scene is built everywhere, in a fixed
+order, and the global id is the position in that order.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import numpy as np
+
+from . import PHASE_CODES, WALL
+from .config import Config, Shape
+from .errors import InputError
+
+
+@dataclass
+class InitialParticles:
+    """The whole scene as flat arrays (every rank holds the same)."""
+
+    x: np.ndarray        # (n, dim) positions
+    v: np.ndarray        # (n, dim) velocities
+    m: np.ndarray        # (n,) masses
+    rho: np.ndarray      # (n,) densities
+    phase: np.ndarray    # (n,) int8 phase code (LIQUID, GAS, WALL)
+    gid: np.ndarray      # (n,) int64 global id
+
+    @property
+    def n(self) -> int:
+        return len(self.m)
+
+
+def lattice(lower, upper, dx: float, kind: str = "square", origin=None) -> np.ndarray:
+    """Cell-centred lattice points in the box [lower, upper], aligned with ``origin``.
+
+    ``staggered`` shifts every other row (along the last axis) by ``dx/2`` in the first axis: a
+    hexagonal-like packing with the same density, which the gas needs to stay stable under the
+    symmetric pressure gradient (DESIGN.md, serial trial).
+    """
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    origin = lower if origin is None else np.asarray(origin, float)
+    # index range of cells whose centre lies in [lower, upper)
+    k0 = np.ceil((lower - origin) / dx - 0.5 - 1e-9).astype(int)
+    k1 = np.floor((upper - origin) / dx - 0.5 - 1e-9).astype(int)
+    axes = [origin[d] + (np.arange(k0[d], k1[d] + 1) + 0.5) * dx for d in range(len(lower))]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(lower))
+    if kind == "staggered" and len(lower) > 1:
+        row = np.rint((grid[:, -1] - origin[-1]) / dx - 0.5).astype(int)
+        grid[:, 0] += 0.5 * dx * (row % 2)
+    return grid
+
+
+def polygon_vertices(path: str) -> np.ndarray:
+    """Vertices (k, 2) of a closed polygon read with meshio: ordered line cells or points."""
+    import meshio
+    try:
+        mesh = meshio.read(path)
+    except Exception as exc:  # meshio raises many types; the user needs the file and the reason
+        raise InputError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from None
+    pts = np.asarray(mesh.points)[:, :2]
+    lines = [c.data for c in mesh.cells if c.type == "line"]
+    if lines:
+        edges = np.concatenate(lines)
+        order = [edges[0, 0]]
+        nxt = dict((int(a), int(b)) for a, b in edges)
+        while len(order) <= len(edges):
+            n = nxt.get(int(order[-1]))
+            if n is None or n == order[0]:
+                break
+            order.append(n)
+        pts = pts[np.asarray(order)]
+    if len(pts) < 3:
+        raise InputError(f"{path}: a polygon needs at least 3 vertices")
+    return pts
+
+
+def inside(shape: Shape, x: np.ndarray) -> np.ndarray:
+    """Boolean mask of points ``x`` (n, dim) inside ``shape``."""
+    if shape.type == "box":
+        return np.all((x >= np.asarray(shape.lower)) & (x <= np.asarray(shape.upper)), axis=1)
+    if shape.type in ("circle", "sphere"):
+        return np.sum((x - np.asarray(shape.center)) ** 2, axis=1) <= shape.radius ** 2
+    if shape.type in ("annulus", "shell"):
+        r2 = np.sum((x - np.asarray(shape.center)) ** 2, axis=1)
+        return (r2 >= shape.r_inner ** 2) & (r2 <= shape.r_outer ** 2)
+    if shape.type == "polygon":
+        return _in_polygon(polygon_vertices(shape.file), x)
+    raise InputError(f"shape.type: unknown shape '{shape.type}'")
+
+
+def _in_polygon(v: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Even-odd rule; the loop runs over the polygon's edges, not over particles."""
+    res = np.zeros(len(x), bool)
+    px, py = x[:, 0], x[:, 1]
+    for (x1, y1), (x2, y2) in zip(v, np.roll(v, -1, axis=0)):
+        crosses = (y1 > py) != (y2 > py)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xint = x1 + (py - y1) * (x2 - x1) / (y2 - y1)
+        res ^= crosses & (px < xint)
+    return res
+
+
+def _bounds(shape: Shape, dim: int):
+    from .config import shape_bounds
+    return shape_bounds(shape, dim)
+
+
+def _fill(shape: Shape, dim: int, dx: float, kind: str, origin) -> np.ndarray:
+    lo, up = _bounds(shape, dim)
+    pts = lattice(lo, up, dx, kind, origin)
+    return pts[inside(shape, pts)]
+
+
+def build(cfg: Config) -> InitialParticles:
+    """Fill every region and wall; later regions cut out earlier ones."""
+    dim, dx = cfg.scene.dim, cfg.scene.dx
+    origin = np.asarray(cfg.domain.lower, float)
+    pieces: list = []   # (x, phase_code, rho, velocity function)
+    for reg in cfg.regions:
+        pts = _fill(reg.shape, dim, dx, reg.lattice, origin)
+        pieces = [(x[~inside(reg.shape, x)], *rest) for x, *rest in pieces]
+        pieces.append((pts, PHASE_CODES[reg.phase], cfg.phases[reg.phase].rho, reg))
+    for wall in cfg.walls:
+        pts = _fill(wall.shape, dim, dx, wall.lattice, origin)
+        # walls take the density of the phase they bound; the gas if there is one
+        rho_w = cfg.phases["gas"].rho if "gas" in cfg.phases else cfg.phases["liquid"].rho
+        pieces.append((pts, WALL, rho_w, None))
+    xs, vs, ms, rhos, phs = [], [], [], [], []
+    for x, code, rho, reg in pieces:
+        v = np.zeros_like(x)
+        if reg is not None:
+            v += np.asarray(reg.velocity)
+            if reg.velocity_gradient is not None:
+                v += x @ np.asarray(reg.velocity_gradient).T
+        xs.append(x), vs.append(v), phs.append(np.full(len(x), code, np.int8))
+        ms.append(np.full(len(x), rho * dx ** dim)), rhos.append(np.full(len(x), rho))
+    x = np.concatenate(xs) if xs else np.zeros((0, dim))
+    if np.count_nonzero(np.concatenate(phs) != WALL) == 0:
+        raise InputError("region: the scene's regions hold no particles (shapes smaller than dx?)")
+    return InitialParticles(x=x, v=np.concatenate(vs), m=np.concatenate(ms),
+                            rho=np.concatenate(rhos), phase=np.concatenate(phs),
+                            gid=np.arange(len(x), dtype=np.int64))
+
