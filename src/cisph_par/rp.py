@@ -280,7 +280,7 @@ def planar_gas_inertia_frequency(R0: float, H: float, rho_L: float, rho_g: float
     if not (mu > 0.0 and c > 0.0):
         raise ValueError("planar_gas_inertia_frequency: need positive densities, lengths and c")
     # x sin x - mu cos x: -mu at 0, pi/2 at pi/2, increasing: one root, no tan() poles.
-    x = brentq(lambda x: x * math.sin(x) - mu * math.cos(x), 0.0, 0.5 * math.pi, xtol=1e-15, rtol=4e-16)
+    x = brentq(lambda x: x * math.sin(x) - mu * math.cos(x), 0.0, 0.5 * math.pi, xtol=1e-300, rtol=1e-15)
     return x * c / R0 / (2.0 * math.pi)
 
 
@@ -307,7 +307,8 @@ def energy(problem: RPProblem, R: Any, dRdt: Any) -> Any:
     if problem.model == "rp_circular":
         ri2 = problem.R_inf0 ** 2 - R0 ** 2 + R ** 2
         kin = math.pi * rho * R ** 2 * V ** 2 * 0.5 * np.log(ri2 / R ** 2)
-        return kin - 2 * math.pi * pb0 * R0 ** 2 * lr + math.pi * p0 * (R ** 2 - R0 ** 2) + 2 * math.pi * S * (R - R0)
+        return (kin - 2 * math.pi * pb0 * R0 ** 2 * lr + math.pi * p0 * (R ** 2 - R0 ** 2)
+                + 2 * math.pi * S * (R - R0))
     if problem.model == "rp_spherical":
         kin = 2.0 * math.pi * rho * R ** 3 * V ** 2
     else:

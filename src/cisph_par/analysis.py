@@ -1,0 +1,185 @@
+"""Comparing a run with its Rayleigh–Plesset reference: error measures, DFT, the paper's figures.
+
+Plots use matplotlib's object interface with the Agg canvas (no pyplot, no display, no global
+backend switch that could disturb other code in the process), and are written atomically.
+"""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from typing import Any, Iterable, Optional, Sequence
+
+import numpy as np
+
+
+def _reference_at(t_ref: np.ndarray, X_ref: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The reference at times ``t``: a cubic spline (the reference is smooth; its O(dt^4) error
+    keeps interpolation out of the measured error), linear if there are too few samples."""
+    if len(t_ref) >= 4:
+        from scipy.interpolate import CubicSpline
+
+        out = CubicSpline(t_ref, X_ref)(t)
+    else:
+        out = np.interp(t, t_ref, X_ref)
+    # On a reference sample take it as is: a reference compared with itself gives exactly 0.
+    k = np.minimum(np.searchsorted(t_ref, t), len(t_ref) - 1)
+    hit = t_ref[k] == t
+    out[hit] = X_ref[k[hit]]
+    return out
+
+
+def errors(t_run: Sequence[float], X_run: Sequence[float], t_ref: Sequence[float],
+           X_ref: Sequence[float], window: Optional[tuple[float, float]] = None) -> dict[str, float]:
+    """Errors of a run series against a reference on the time window ``[t0, t1]``.
+
+    ``e_2 = ||X_run - X_ref||_2 / ||X_ref - X_ref(0)||_2`` and
+    ``e_max = max|X_run - X_ref| / max|X_ref - X_ref(0)|``, the sums taken over the run's samples
+    in the window, the reference interpolated at the run's times; ``X_ref(0)`` is the reference at
+    ``t = 0`` (its initial value), so the errors are relative to the signal's excursion.
+    A non-finite run sample in the window makes both errors infinite (the run failed there).
+    Returns ``e_2``, ``e_max``, the number of samples ``n`` and the window actually covered.
+    """
+    t_run = np.asarray(t_run, dtype=float)
+    X_run = np.asarray(X_run, dtype=float)
+    t_ref = np.asarray(t_ref, dtype=float)
+    X_ref = np.asarray(X_ref, dtype=float)
+    t0, t1 = (t_run[0], t_run[-1]) if window is None else (float(window[0]), float(window[1]))
+    # The reference is never extrapolated: only run samples inside its span count.
+    tol = 1e-9 * (abs(t_ref[-1]) + 1.0)
+    sel = (t_run >= t0) & (t_run <= t1) & (t_run >= t_ref[0] - tol) & (t_run <= t_ref[-1] + tol)
+    if not np.any(sel):
+        raise ValueError(f"no run samples in the window [{t0:g}, {t1:g}]")
+    ts, xs = t_run[sel], X_run[sel]
+    xr = _reference_at(t_ref, X_ref, ts)
+    x0 = float(X_ref[0])  # a reference starts at t = 0
+    exc = xr - x0
+    out = {"n": int(ts.size), "t0": float(ts[0]), "t1": float(ts[-1])}
+    if not np.all(np.isfinite(xs)):
+        out.update(e_2=math.inf, e_max=math.inf)
+        return out
+    diff = xs - xr
+    den2, denm = float(np.linalg.norm(exc)), float(np.max(np.abs(exc)))
+    out["e_2"] = float(np.linalg.norm(diff)) / den2 if den2 > 0 else math.inf
+    out["e_max"] = float(np.max(np.abs(diff))) / denm if denm > 0 else math.inf
+    return out
+
+
+def dft(t: Sequence[float], x: Sequence[float], n: Optional[int] = None) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided amplitude spectrum of ``x(t)``.
+
+    ``x`` is resampled linearly onto ``n`` (default ``len(t)``) uniform times spanning ``t``, its
+    mean removed, then ``X_k = sum_j x_j exp(-2 pi i j k / n)``; the amplitude ``2|X_k|/n`` is that
+    of a sinusoid on bin ``f_k = k / (n dt)``. Bin width ``1/(n dt)`` ~ 1/span.
+    """
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    ok = np.isfinite(t) & np.isfinite(x)
+    t, x = t[ok], x[ok]
+    n = len(t) if n is None else int(n)
+    if n < 4:
+        raise ValueError("dft: need at least 4 finite samples")
+    tu = np.linspace(t[0], t[-1], n)
+    xu = np.interp(tu, t, x)
+    xu = xu - xu.mean()
+    amp = 2.0 * np.abs(np.fft.rfft(xu)) / n
+    return np.fft.rfftfreq(n, d=tu[1] - tu[0]), amp
+
+
+def dft_peaks(freqs: np.ndarray, amp: np.ndarray, n: int = 2) -> list[tuple[float, float]]:
+    """The ``n`` largest local maxima of the spectrum (DC excluded), ``(frequency, amplitude)``,
+    largest first; a maximum on the last bin counts if it exceeds its one neighbour."""
+    a = np.asarray(amp, dtype=float)
+    f = np.asarray(freqs, dtype=float)
+    if a.size < 3:
+        return []
+    left = np.r_[-np.inf, a[:-1]]
+    right = np.r_[a[1:], -np.inf]
+    idx = np.nonzero((a > left) & (a >= right))[0]
+    idx = idx[idx > 0]
+    idx = idx[np.argsort(a[idx])[::-1]][: max(0, int(n))]
+    return [(float(f[i]), float(a[i])) for i in idx]
+
+
+def _save(fig: Any, path: str) -> None:
+    """Write the figure next to ``path`` and rename it into place: never a half-written file."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=os.path.splitext(path)[1] or ".png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=120)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def plot_fig2(path: str, t_ref: Sequence[float], R_ref: Sequence[float], P_ref: Sequence[float],
+              t_run: Optional[Sequence[float]] = None, R_run: Optional[Sequence[float]] = None,
+              P_run: Optional[Sequence[float]] = None, title: str = "",
+              P_inf: Optional[tuple[Sequence[float], Sequence[float]]] = None) -> None:
+    """Paper's Fig. 2 style: bubble pressure (top) and radius (bottom) against time, the run as
+    markers over the RP reference as a line. Without a run it is the reference alone (rp.png).
+    ``P_inf = (t, p)`` adds the ambient pressure to the pressure panel."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.0, 6.0))
+    ax_p, ax_r = fig.subplots(2, 1, sharex=True)
+    ax_p.plot(t_ref, P_ref, "k-", lw=1.2, label="RP")
+    ax_r.plot(t_ref, R_ref, "k-", lw=1.2, label="RP")
+    if P_inf is not None:
+        ax_p.plot(P_inf[0], P_inf[1], color="0.6", ls=":", lw=1.0, label=r"$P_\infty$")
+    if t_run is not None:
+        every = max(1, len(t_run) // 80)  # keep markers legible on long series
+        if P_run is not None:
+            ax_p.plot(t_run, P_run, "o", ms=3, mfc="none", color="C3", markevery=every, label="SPH")
+        if R_run is not None:
+            ax_r.plot(t_run, R_run, "o", ms=3, mfc="none", color="C3", markevery=every, label="SPH")
+    ax_p.set_ylabel(r"$P_B$")
+    ax_r.set_ylabel(r"$R$")
+    ax_r.set_xlabel(r"$t$")
+    for ax in (ax_p, ax_r):
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    if title:
+        ax_p.set_title(title)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_fig3(path: str, spectra: Iterable[tuple[str, np.ndarray, np.ndarray]],
+              f_forcing: Optional[float] = None, f_natural: Optional[float] = None,
+              extra: Iterable[tuple[str, float]] = (), title: str = "") -> None:
+    """Paper's Fig. 3 style: DFT amplitude of ``P_B`` against frequency for each ``(label, freqs,
+    amp)``, the forcing frequency ``f_F`` dotted, the natural frequency ``f_N`` dash-dotted, and any
+    ``extra`` ``(label, f)`` lines dashed (e.g. the planar gas-inertia frequency)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.0, 4.0))
+    ax = fig.subplots()
+    fmax = 0.0
+    styles = [("k-", 1.2), ("C3o--", 0.8), ("C0s--", 0.8)]
+    for i, (label, f, a) in enumerate(spectra):
+        st, lw = styles[min(i, len(styles) - 1)]
+        ax.plot(f, a, st, lw=lw, ms=3, mfc="none", label=label)
+        fmax = max(fmax, float(np.max(f)) if len(f) else 0.0)
+    marks = [(f_forcing, r"$f_F$", ":", "C0"), (f_natural, r"$f_N$", "-.", "C0")]
+    marks += [(f, lab, "--", "C2") for lab, f in extra]
+    shown = [m[0] for m in marks if m[0] is not None]
+    for f, lab, ls, col in marks:
+        if f is not None:
+            ax.axvline(f, color=col, ls=ls, lw=1.0, label=f"{lab} = {f:.4g}")
+    if shown:
+        # The interesting band: a few times the largest marked frequency, not the Nyquist tail.
+        ax.set_xlim(0.0, min(fmax, 4.0 * max(shown)) if fmax > 0 else 4.0 * max(shown))
+    ax.set_xlabel("frequency")
+    ax.set_ylabel(r"DFT amplitude of $P_B$")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    _save(fig, path)
