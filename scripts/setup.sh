@@ -25,8 +25,9 @@ if ! .venv/bin/python -c "import cisph_par" 2>/dev/null; then
   .venv/bin/python -m pip install -q --no-deps --no-build-isolation -e . 
 fi
 # Fail loudly here, not in the middle of a test, if the parallel stack is not the one we expect.
-.venv/bin/python - <<'PY'
+H5PY_ALWAYS_USE_MPI=1 .venv/bin/python - <<'PY'
 import h5py, petsc4py, mpi4py, numpy
+# Debian picks its parallel h5py build only under mpirun or with H5PY_ALWAYS_USE_MPI set
 assert h5py.get_config().mpi, "h5py is not the parallel (mpio) build"
 from petsc4py import PETSc
 print(f"setup: ok (numpy {numpy.__version__}, petsc4py {petsc4py.__version__}, h5py {h5py.__version__} mpi)")

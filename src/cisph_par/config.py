@@ -490,3 +490,43 @@ def load(path: str | Path, overrides: tuple = ()) -> Config:
     for a in overrides:
         apply_override(raw, a)
     return from_dict(raw, source=str(p), base=p.parent)
+
+
+# ----------------------------------------------------------------------------- writing
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return "inf" if v == math.inf else repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dumps(raw: dict) -> str:
+    """The raw scene table (after ``--set``) as TOML text, so a run directory holds the scene
+    exactly as it ran; reading it back gives the same :class:`Config`."""
+    lines: list = []
+    for key, val in raw.items():
+        if isinstance(val, dict):
+            lines.append(f"[{key}]" if not any(isinstance(x, dict) for x in val.values()) else "")
+            flat = {k: x for k, x in val.items() if not isinstance(x, dict)}
+            if lines[-1] == "" and flat:
+                lines[-1] = f"[{key}]"
+            lines += [f"{k} = {_toml_value(x)}" for k, x in flat.items()]
+            for k, x in val.items():
+                if isinstance(x, dict):
+                    lines.append(f"[{key}.{k}]")
+                    lines += [f"{kk} = {_toml_value(xx)}" for kk, xx in x.items()]
+        elif isinstance(val, list) and val and all(isinstance(x, dict) for x in val):
+            for item in val:
+                lines.append(f"[[{key}]]")
+                lines += [f"{k} = {_toml_value(x)}" for k, x in item.items()]
+        else:
+            lines.insert(0, f"{key} = {_toml_value(val)}")
+        lines.append("")
+    return "\n".join(lines)

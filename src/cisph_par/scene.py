@@ -137,6 +137,9 @@ def build(cfg: Config) -> InitialParticles:
         xs.append(x), vs.append(v), phs.append(np.full(len(x), code, np.int8))
         ms.append(np.full(len(x), rho * dx ** dim)), rhos.append(np.full(len(x), rho))
     x = np.concatenate(xs) if xs else np.zeros((0, dim))
+    lo, L = origin, np.asarray(cfg.domain.upper) - origin
+    for d in np.flatnonzero(cfg.domain.periodic):   # staggered rows may step over the seam
+        x[:, d] = lo[d] + np.mod(x[:, d] - lo[d], L[d])
     if np.count_nonzero(np.concatenate(phs) != WALL) == 0:
         raise InputError("region: the scene's regions hold no particles (shapes smaller than dx?)")
     return InitialParticles(x=x, v=np.concatenate(vs), m=np.concatenate(ms),

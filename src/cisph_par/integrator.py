@@ -1,0 +1,265 @@
+"""The CI-SPH time step (DESIGN.md, "One step"), and its time-step control.
+
+Data flows one way through a step::
+
+    neighbours (Verlet list, rebuilt when a particle moved half the skin: migration, halo)
+    -> gas density and p = rho c^2 (eq. 5) -> wall pressure
+    -> liquid predictor u* (viscosity, body force)
+    -> PPE (eqs. 3-4) for the owned liquid rows, gas as Dirichlet values, P_inf at the surface
+    -> pressure accelerations (eq. 1 gas, eq. 6 liquid) -> u^{n+1}, x^{n+1}
+
+The neighbour list is built with a skin (``rc + skin``) and kept while every particle has
+moved less than half the skin; in between, only positions and the fields a step needs travel
+to the ghosts. Kernel values beyond ``rc`` are zero, so the padded list gives the same sums.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import GAS, LIQUID, WALL
+from .config import Config
+from .errors import UnstableRun
+from .kernels import get_kernel
+from .neighbors import build_pairs
+from .parallel import build_halo, distribute, migrate
+from .physics import PairGeom, make_geom
+from .physics.gas import gas_density, isothermal_pressure
+from .physics.pressure import gas_pressure_accel, liquid_pressure_accel
+from .physics.ppe_rows import assemble_rows
+from .physics.viscosity import liquid_viscous_accel
+from .physics.walls import wall_pressure
+from .rp import AmbientPressure
+from .scene import build, lattice
+
+HALO_FIELDS = ("x", "v", "m", "rho", "p", "phase", "gid")
+
+
+def lattice_constants(kernel, h: float, dx: float, dim: int, kind: str) -> dict:
+    """Full-support lattice sums: moment ``m``, ``g_full = sum V |F|``, ``sigma0 = sum V W``."""
+    rc = kernel.support * h
+    k = int(math.ceil(rc / dx)) + 2
+    pts = lattice([-k * dx] * dim, [k * dx] * dim, dx, kind, origin=[-k * dx] * dim)
+    centre = pts[np.argmin(np.sum(pts ** 2, axis=1))]
+    rij = centre - pts
+    r = np.sqrt(np.sum(rij ** 2, axis=1))
+    w, dw = kernel.w_dwdr(r, h)
+    vol = dx ** dim
+    nz = r > 0
+    F = dw[nz] * r[nz] / (r[nz] ** 2 + (0.01 * h) ** 2)
+    return {"moment": float(-np.sum(vol * r[nz] * dw[nz]) / dim),
+            "g_full": float(np.sum(vol * np.abs(F))), "sigma0": float(vol * np.sum(w))}
+
+
+@dataclass
+class StepInfo:
+    dt: float
+    limit: str
+    ksp_its: int
+
+
+class Simulation:
+    """Owned + ghost particles of this rank and everything a step needs."""
+
+    def __init__(self, cfg: Config, comm, petsc_args: list, parts=None, dec=None):
+        self.cfg, self.comm = cfg, comm
+        sc = cfg.scene
+        self.dim, self.dx = sc.dim, sc.dx
+        self.kernel = get_kernel(sc.kernel, sc.dim)
+        self.h = sc.h_factor * sc.dx
+        self.rc = self.kernel.support * self.h
+        self.skin = 0.1 * self.rc
+        self.p_inf = AmbientPressure(cfg.ambient.p0, cfg.ambient.amplitude, cfg.ambient.period)
+        self.liq = cfg.phases.get("liquid")
+        self.gas = cfg.phases.get("gas")
+        gas_kind = next((r.lattice for r in cfg.regions if r.phase == "gas"), "square")
+        self.lc_liq = lattice_constants(self.kernel, self.h, self.dx, self.dim, "square")
+        self.lc_gas = lattice_constants(self.kernel, self.h, self.dx, self.dim, gas_kind)
+        self.w0 = float(self.kernel.w(0.0, self.h))
+        self.gravity = np.asarray(cfg.physics.gravity) if cfg.physics.gravity else None
+        if parts is None:
+            parts, dec = distribute(build(cfg), comm, cfg)
+        self.parts, self.dec = parts, dec
+        for name, vec in (("ustar", True), ("row", False)):
+            parts.add_field(name, np.float64 if vec else np.int64, vec)
+        self.t, self.step_no, self.pattern = 0.0, 0, 0
+        self.t_stop = math.inf          # the runner sets the next output time
+        self.ppe = None
+        if self.liq is not None:
+            from .ppe import PPESolver
+            self.ppe = PPESolver(comm, cfg.solver, petsc_args)
+        self.rebuild()
+        if not self.comm.allreduce(bool(np.any(parts.p[:parts.n_owned]))):  # a fresh start
+            self._initial_pressure()
+
+    def _initial_pressure(self) -> None:
+        """Gas and wall pressure from the initial density; the liquid starts at ``P_inf(0)``
+        (the first PPE solve replaces it; it is only the solver's initial guess)."""
+        n = self.parts.n_owned
+        self.parts.p[:n][self.parts.phase[:n] == LIQUID] = self.p_inf.scalar(0.0)
+        self.halo.update(self.parts, ["p"])
+        self._gas_pressure(self._geom())
+
+    # ------------------------------------------------------------------ neighbours
+    def rebuild(self) -> None:
+        """Migrate, rebuild ghosts and the (skin-padded) pair list, renumber the PPE rows."""
+        parts = self.parts
+        migrate(parts, self.dec, self.comm)
+        self.halo = build_halo(parts, self.dec, self.comm, self.rc + self.skin)
+        pairs = build_pairs(parts.x, parts.n_owned, self.rc + self.skin)
+        self.pi, self.pj = pairs.i.astype(np.int64), pairs.j.astype(np.int64)
+        n = parts.n_owned
+        liq = parts.phase[:n] == LIQUID
+        self.liq_rows = np.flatnonzero(liq)
+        n_liq = len(self.liq_rows)
+        self.row_start = self.comm.exscan(n_liq) or 0
+        self.n_rows = self.comm.allreduce(n_liq)
+        row = parts.f["row"]
+        row[:] = -1
+        row[self.liq_rows] = self.row_start + np.arange(n_liq)
+        self.halo.update(parts, ["row"])
+        self.pairs_liq = liq[self.pi]
+        self.x_built = parts.x[:n].copy()
+        self.pattern += 1
+
+    def _needs_rebuild(self, bad: int) -> tuple:
+        n = self.parts.n_owned
+        d = self.parts.x[:n] - self.x_built
+        disp = float(np.sqrt(np.max(np.sum(d * d, axis=1)))) if n else 0.0
+        from mpi4py import MPI
+        out = np.empty(2)
+        self.comm.Allreduce(np.array([disp, float(bad)]), out, MPI.MAX)
+        return out[0] > 0.5 * self.skin, out[1] > 0
+
+    # ------------------------------------------------------------------ time step
+    def time_step(self) -> tuple:
+        """``dt`` from the acoustic (gas), advective, viscous and body-force limits, and which binds."""
+        from mpi4py import MPI
+        n = self.parts.n_owned
+        moving = self.parts.phase[:n] != WALL
+        v = self.parts.v[:n][moving]
+        umax = float(np.sqrt(np.max(np.sum(v * v, axis=1)))) if len(v) else 0.0
+        umax = self.comm.allreduce(umax, MPI.MAX)
+        cfl, h = self.cfg.time.cfl, self.h
+        lim = {"dt_max": self.cfg.time.dt_max}
+        if self.gas is not None:
+            lim["acoustic"] = cfl * h / (self.gas.c + umax)
+        if umax > 0:
+            lim["advective"] = cfl * h / umax
+        if self.liq is not None and self.liq.nu > 0:
+            lim["viscous"] = 0.125 * h * h / self.liq.nu
+        if self.gravity is not None and np.any(self.gravity):
+            lim["body force"] = cfl * math.sqrt(h / float(np.linalg.norm(self.gravity)))
+        name = min(lim, key=lim.get)
+        # land exactly on the next output (or end) time, unless that leaves a sliver
+        gap = self.t_stop - self.t
+        if 0 < gap <= 1.5 * lim[name]:
+            return (gap if gap <= lim[name] else 0.5 * gap), name
+        return lim[name], name
+
+    # ------------------------------------------------------------------ the step
+    def _geom(self) -> PairGeom:
+        return make_geom(self.pi, self.pj, self.parts.x, self.kernel, self.h, self.parts.n_owned)
+
+    def _gas_pressure(self, g: PairGeom) -> None:
+        """Gas density and pressure on owned gas, then wall pressure; both sent to the ghosts."""
+        parts, n = self.parts, self.parts.n_owned
+        ph = parts.phase
+        if self.gas is not None:
+            gas = ph[:n] == GAS
+            vol = parts.m / parts.rho
+            rho = gas_density(g, parts.m, vol, ph, self.w0, self.lc_gas["sigma0"])
+            parts.rho[:n][gas] = rho[gas]
+            parts.p[:n][gas] = isothermal_pressure(rho[gas], self.gas.c)
+            self.halo.update(parts, ["rho", "p"])
+            wall = ph[:n] == WALL
+            if self.cfg.walls:      # a collective call: decided by the scene, not by this rank
+                pw = wall_pressure(g, parts.p, ph, self.p_inf.scalar(self.t))
+                parts.p[:n][wall] = pw[wall]
+                self.halo.update(parts, ["p"])
+
+    def _liquid(self, g: PairGeom, dt: float) -> int:
+        """Predictor, PPE solve; returns the KSP iterations."""
+        parts, n = self.parts, self.parts.n_owned
+        ph, vol = parts.phase, parts.m / parts.rho
+        liq = ph[:n] == LIQUID
+        ustar = parts.f["ustar"]
+        ustar[:n] = parts.v[:n]
+        acc = np.zeros((n, self.dim))
+        if self.liq.nu > 0:
+            acc += liquid_viscous_accel(g, parts.v, vol, ph, self.liq.nu, self.lc_liq["moment"])
+        if self.gravity is not None:
+            acc += self.gravity
+        ustar[:n][liq] += dt * acc[liq]
+        self.halo.update(parts, ["ustar"])
+        p_inf = self.p_inf.scalar(self.t + dt)
+        indptr, cols, vals, rhs, _ = assemble_rows(
+            g, ph, parts.f["row"], vol, ustar, parts.p, self.liq.rho, self.lc_liq["g_full"],
+            p_inf, dt, self.liq_rows, self.pairs_liq)
+        x0 = parts.p[:n][liq]
+        p, its = self.ppe.solve(self.row_start, self.n_rows, indptr, cols, vals, rhs, x0,
+                                self.pattern, self.step_no)
+        parts.p[:n][liq] = p
+        self.halo.update(parts, ["p"])
+        return its
+
+    def step(self) -> StepInfo:
+        """Advance one time step."""
+        parts = self.parts
+        dt, limit = self.time_step()
+        if dt < self.cfg.time.dt_min:
+            raise UnstableRun(f"time step {dt:.3g} below the floor {self.cfg.time.dt_min:g} "
+                              f"({limit} limit) at step {self.step_no}, t = {self.t:.6g}")
+        g = self._geom()
+        self._gas_pressure(g)
+        its = self._liquid(g, dt) if self.liq is not None else 0
+        n = parts.n_owned
+        ph, vol = parts.phase, parts.m / parts.rho
+        p_inf = self.p_inf.scalar(self.t + dt)
+        if self.gas is not None:
+            gas = ph[:n] == GAS
+            a = gas_pressure_accel(g, parts.p, parts.rho, vol, self.lc_gas["moment"])
+            if self.gravity is not None:
+                a += self.gravity
+            parts.v[:n][gas] += dt * a[gas]
+        if self.liq is not None:
+            liq = ph[:n] == LIQUID
+            a = liquid_pressure_accel(g, parts.p, parts.rho, vol, p_inf, self.lc_liq["moment"])
+            parts.v[:n][liq] = parts.f["ustar"][:n][liq] + dt * a[liq]
+        moving = ph[:n] != WALL
+        parts.x[:n][moving] += dt * parts.v[:n][moving]
+        self.t += dt
+        self.step_no += 1
+        self._after_step()
+        return StepInfo(dt, limit, its)
+
+    def _after_step(self) -> None:
+        """Instability checks (collective) and the neighbour refresh for the next step."""
+        parts, n = self.parts, self.parts.n_owned
+        problem = self._local_problem()
+        rebuild, bad = self._needs_rebuild(1 if problem else 0)
+        if bad:
+            msgs = [m for m in self.comm.allgather(problem) if m]
+            raise UnstableRun(msgs[0])
+        if rebuild:
+            self.rebuild()
+        else:
+            self.halo.update(parts, ["x", "v"])
+
+    def _local_problem(self) -> str:
+        """A message naming the first non-finite value or escaped particle on this rank, or ''."""
+        parts, n = self.parts, self.parts.n_owned
+        bad = ~(np.all(np.isfinite(parts.v[:n]), axis=1) & np.isfinite(parts.p[:n]))
+        lo, hi = np.asarray(self.cfg.domain.lower), np.asarray(self.cfg.domain.upper)
+        per = np.asarray(self.cfg.domain.periodic)
+        out = np.any(((parts.x[:n] < lo) | (parts.x[:n] > hi)) & ~per, axis=1)
+        for mask, what in ((bad, "non-finite velocity or pressure"),
+                           (out, "a particle left the domain")):
+            if np.any(mask):
+                k = int(np.flatnonzero(mask)[0])
+                return (f"run became unstable at step {self.step_no}, t = {self.t:.6g}: {what} "
+                        f"(rank {self.comm.rank}, particle id {int(parts.gid[k])}, "
+                        f"x = {np.array2string(parts.x[k], precision=4)})")
+        return ""

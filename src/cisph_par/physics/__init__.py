@@ -1,0 +1,44 @@
+"""Physics terms, one module each; a scene switches on only what it needs.
+
+Every term works on a :class:`PairGeom` (the per-step pair geometry over owned + ghost
+particles) and returns per-owned-particle arrays. Conventions (DESIGN.md): ``r_ab = r_a - r_b``,
+``u_ab = u_a - u_b``, ``grad_a W_ab = W'(r) r_ab / r`` and ``F_ab = r_ab . grad_a W_ab /
+(r^2 + eps^2)`` (eq. 2), which is negative.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class PairGeom:
+    """Pair geometry of one step: indices, separations, kernel values and gradients."""
+
+    i: np.ndarray          # owned row of each pair
+    j: np.ndarray          # neighbour row (owned or ghost)
+    rij: np.ndarray        # (n_pairs, dim)
+    r: np.ndarray
+    w: np.ndarray          # W(r)
+    gradw: np.ndarray      # grad_a W_ab, (n_pairs, dim)
+    F: np.ndarray          # eq. 2
+    n_owned: int
+
+    def sum(self, values: np.ndarray) -> np.ndarray:
+        """Scatter-add per-pair values (n_pairs,) or (n_pairs, k) onto the owned rows."""
+        if values.ndim == 1:
+            return np.bincount(self.i, weights=values, minlength=self.n_owned)
+        return np.stack([np.bincount(self.i, weights=values[:, k], minlength=self.n_owned)
+                         for k in range(values.shape[1])], axis=1)
+
+
+def make_geom(i, j, x, kernel, h: float, n_owned: int) -> PairGeom:
+    """Recompute separations and kernel values of a fixed pair list at the current positions."""
+    rij = x[i] - x[j]
+    r = np.sqrt(np.einsum("pk,pk->p", rij, rij))
+    w, dw = kernel.w_dwdr(r, h)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        gradw = rij * np.where(r > 0, dw / r, 0.0)[:, None]
+    F = dw * r / (r * r + (0.01 * h) ** 2)
+    return PairGeom(i, j, rij, r, w, gradw, F, n_owned)

@@ -1,0 +1,65 @@
+"""The penalty PPE (eqs. 3-4) as local CSR rows over the owned liquid particles.
+
+Row ``a`` (sign fixed to a positive diagonal, ``A = -L``)::
+
+    sum_b c_ab (p_a - p_b) + w_a (p_a - P_inf) = div(u*)_a / dt,   then times -1,
+    c_ab = 2 V_b F_ab / rho_L   (F_ab < 0),
+    w_a  = -(2 / rho_L) max(g_full - sum_b V_b |F_ab|, 0),
+    div(u*)_a = -sum_{b liquid} V_b u*_ab . grad_a W_ab.
+
+Liquid neighbours are unknowns; gas (and wall) neighbours are known, Dirichlet, values.
+Departures from the paper, each argued in DESIGN.md: eq. 3's right side has the wrong sign
+under our ``r_ab``/``u_ab`` convention; its ``kappa`` minus the density-weighted sum is not zero
+next to the gas (``-0.32 kappa`` at 1000:1), so the penalty here is the *geometric* missing
+support, which vanishes wherever the support is full; and the pair weight uses the liquid's
+own density, ``2/rho_L`` instead of ``4/(rho_a + rho_b)``, because the liquid's velocity update
+is ``-grad p / rho_L`` on both sides of every pair, and the projection must match it.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import LIQUID
+from . import PairGeom
+
+
+def assemble_rows(g: PairGeom, phase: np.ndarray, row: np.ndarray, vol: np.ndarray,
+                  ustar: np.ndarray, p: np.ndarray, rho_l: float, g_full: float,
+                  p_inf: float, dt: float, liq_rows: np.ndarray, pairs_liq: np.ndarray):
+    """Return ``(indptr, cols, vals, rhs)`` for the owned liquid rows ``liq_rows``.
+
+    ``pairs_liq`` selects the pairs whose ``i`` is an owned liquid particle (sorted by ``i``).
+    Every liquid neighbour in the (skin-padded) list keeps its slot, with a zero value beyond
+    the cut-off, so the sparsity pattern is fixed between neighbour rebuilds.
+    """
+    i, j = g.i[pairs_liq], g.j[pairs_liq]
+    F, gw = g.F[pairs_liq], g.gradw[pairs_liq]
+    c = 2.0 * vol[j] * F / rho_l                       # <= 0
+    liq_j = phase[j] == LIQUID
+    n = g.n_owned
+    csum = np.bincount(i, weights=c, minlength=n)[liq_rows]
+    geo = np.bincount(i, weights=vol[j] * np.abs(F), minlength=n)[liq_rows]
+    wpen = -(2.0 / rho_l) * np.maximum(g_full - geo, 0.0)
+    du = ustar[i] - ustar[j]
+    div = -np.bincount(i, weights=np.where(liq_j, vol[j] * np.einsum("pk,pk->p", du, gw), 0.0),
+                       minlength=n)[liq_rows]
+    known = np.bincount(i, weights=np.where(liq_j, 0.0, c * p[j]), minlength=n)[liq_rows]
+    # A p = b with A = -L:  -(csum + w) p_a + sum_liq c_ab p_b = -div/dt - sum_known c p_b - w P_inf
+    rhs = -div / dt - known - wpen * p_inf
+    diag = -(csum + wpen)
+    # CSR: per row, the diagonal first, then its liquid neighbours
+    ii = i[liq_j]
+    cnt = np.bincount(ii, minlength=n)[liq_rows]
+    indptr = np.zeros(len(liq_rows) + 1, np.int64)
+    np.cumsum(cnt + 1, out=indptr[1:])
+    nnz = int(indptr[-1])
+    cols = np.empty(nnz, np.int64)
+    vals = np.empty(nnz)
+    start = indptr[:-1]
+    cols[start] = row[liq_rows]
+    vals[start] = diag
+    offd = np.ones(nnz, bool)
+    offd[start] = False
+    cols[offd] = row[j[liq_j]]
+    vals[offd] = c[liq_j]
+    return indptr, cols, vals, rhs, div

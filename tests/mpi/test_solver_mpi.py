@@ -1,0 +1,41 @@
+"""The whole step is rank-count independent: 200 steps on N ranks against 1 rank, by gid."""
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from cisph_par import config
+from cisph_par.diagnostics import measure
+from cisph_par.integrator import Simulation
+
+ROOT = Path(__file__).resolve().parents[2]
+COMM = MPI.COMM_WORLD
+
+
+def run(comm, steps=200):
+    cfg = config.load(ROOT / "config" / "planar_rp_1000.toml",
+                      ("scene.dx=0.1", "solver.rtol=1e-12"))
+    sim = Simulation(cfg, comm, [])
+    series = []
+    for k in range(steps):
+        sim.step()
+        if k % 20 == 19:
+            d = measure(sim)
+            series.append([sim.t, d["R"], d["P_B"], d["kinetic_energy"]])
+    n = sim.parts.n_owned
+    gid = np.concatenate(comm.allgather(sim.parts.gid[:n]))
+    x = np.concatenate(comm.allgather(sim.parts.x[:n]))
+    p = np.concatenate(comm.allgather(sim.parts.p[:n]))
+    o = np.argsort(gid)
+    return np.array(series), gid[o], x[o], p[o]
+
+
+def test_series_and_particles_match_one_rank():
+    s1, g1, x1, p1 = run(MPI.COMM_SELF)
+    sn, gn, xn, pn = run(COMM)
+    assert np.array_equal(g1, gn)
+    rel = np.abs(sn - s1) / np.maximum(np.abs(s1), 1e-30)
+    rel[:, 3] = np.abs(sn[:, 3] - s1[:, 3]) / np.max(np.abs(s1[:, 3]))
+    assert np.max(rel) < 1e-8, np.max(rel, axis=0)
+    assert np.max(np.abs(xn - x1)) < 1e-9
+    assert np.max(np.abs(pn - p1)) / np.max(np.abs(p1)) < 1e-8
