@@ -1,4 +1,4 @@
-"""``python -m cisph_par run|rp|validate|sweep ...`` — also under ``mpirun -n N``.
+"""``python -m cisph_par run|rp|validate ...`` — also under ``mpirun -n N``.
 
 Our own options use two dashes (``--out``, ``--set``); PETSc options use one (``-ppe_ksp_type
 gmres``, ``-log_view``) and are handed to PETSc untouched, so the command line beats the
@@ -14,7 +14,7 @@ import traceback
 
 from .errors import CisphError, InputError
 
-COMMANDS = ("run", "rp", "validate", "sweep")
+COMMANDS = ("run", "rp", "validate")
 
 
 def split_petsc_args(argv: list) -> tuple:
@@ -56,13 +56,6 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     val = sub.add_parser("validate", help="compare a finished run with its reference")
     val.add_argument("run_dir")
-    sw = sub.add_parser("sweep", help="speed against error over resolutions")
-    sw.add_argument("scene")
-    sw.add_argument("--dx", required=True, help="comma-separated spacings, e.g. 0.1,0.07,0.05")
-    sw.add_argument("--rtol", default=None, help="comma-separated solver tolerances")
-    sw.add_argument("--out", help="sweep directory (default runs/<scene name>_sweep)")
-    sw.add_argument("--ranks", type=int, default=None, help="MPI ranks per run (default: this job's)")
-    sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     return p
 
 
@@ -79,9 +72,6 @@ def _dispatch(args, petsc_args: list, comm) -> int:
     if args.command == "run":
         from .runner import run
         return run(cfg, args, petsc_args, comm)
-    if args.command == "sweep":
-        from .sweep import cmd_sweep
-        return cmd_sweep(cfg, args, petsc_args, comm)
     raise InputError(f"unknown command {args.command}")
 
 

@@ -54,10 +54,10 @@ class Loop:
         from .io import FieldWriter, SeriesWriter
         self.cfg, self.sim, self.out, self.comm, self.quiet = cfg, sim, out, comm, quiet
         append = sim.t > 0
-        self.series = SeriesWriter(comm, out / "series.csv", SERIES_COLUMNS, append=append,
+        self.series = SeriesWriter(comm, str(out / "series.csv"), SERIES_COLUMNS, append=append,
                                    t_restart=sim.t if append else None)
         names = [k for k in cfg.output.fields if k in sim.parts.f]
-        self.fields = FieldWriter(comm, out, cfg.scene.dim, names, append=append)
+        self.fields = FieldWriter(comm, str(out), cfg.scene.dim, names, append=append)
         self.interval = cfg.output.interval or cfg.time.output_interval
         self.ckpt_interval = cfg.output.checkpoint_interval or max(self.interval, cfg.time.t_end / 10)
         self.next_out = self._next(sim.t, self.interval)
@@ -110,8 +110,7 @@ def _checkpoint(loop: Loop) -> None:
     sim.parts.drop_ghosts()
     meta = {"t": sim.t, "step": sim.step_no, "scene": loop.cfg.scene.name,
             "scene_toml": dumps(loop.cfg.raw), "next_out": loop.next_out}
-    keep = [k for k in sim.parts.f if k not in ("ustar", "row")]
-    save_checkpoint(loop.comm, str(loop.out / "checkpoint.h5"), sim.parts, meta, names=keep)
+    save_checkpoint(loop.comm, str(loop.out / "checkpoint.h5"), sim.parts, meta)
     sim.rebuild()
 
 
@@ -148,6 +147,8 @@ def _summary(loop: Loop, args) -> dict:
     if problem is not None and loop.rows:
         ser = {k: np.array([r[k] for r in loop.rows]) for k in ("t", "R", "P_B")}
         out["errors"] = compare(ser, problem, cfg.reference.window)
+        out["reference"] = cfg.reference.model
+        out["window"] = list(cfg.reference.window) if cfg.reference.window else None
     return out
 
 
@@ -157,8 +158,9 @@ def _print_summary(s: dict) -> None:
           f"{s['particle_steps_per_s_per_rank']:.3g} particle-steps/s/rank")
     e = s.get("errors")
     if e:
-        print(f"errors against {s.get('reference', 'the reference')} over t in "
-              f"[{e.get('t0', float('nan')):.4g}, {e.get('t1', float('nan')):.4g}]:")
+        w = s.get("window") or [0.0, s["t_end"]]
+        print(f"errors against {s['reference']} over t in [{w[0]:.4g}, {min(w[1], s['t_end']):.4g}]"
+              f" (relative to the reference's excursion):")
         print(f"  e_R = {e['e_R_2']:.4f} (max-norm {e['e_R_max']:.4f})   "
               f"e_P = {e['e_P_2']:.4f} (max-norm {e['e_P_max']:.4f})")
 
