@@ -4,18 +4,17 @@
     PYTHONPATH=src python3 scripts/bench_neighbors.py [--sizes 1e4 1e5 1e6] [--repeat 3]
 
 Per size: a square lattice of n particles (dx = 1), h = 1.3 dx, Wendland C2 (rc = 2.6 dx),
-all particles owned (no ghosts). Times are the best of ``--repeat`` runs (wall clock,
-``time.perf_counter``) in steady state: each run reuses the previous run's pair and kernel
-buffers (``build_pairs(reuse=...)``, ``pair_kernel(out=...)``) as a time loop does; "cold"
-is the first build, into fresh memory. The CPU-time rate uses ``time.process_time``, which a machine
-shared with other jobs inflates less); the sum is number density + divergence of ``u = x``. Memory is the
-``tracemalloc`` peak (numpy registers its buffers with tracemalloc) during a separate,
-untimed cold run, minus what was allocated before (the positions), divided by n:
-"build" = ``build_pairs`` alone, "total" = build + ``pair_kernel`` + the sum with all
-results alive. It counts allocated bytes, including the 5% slack of the pair buffers that
-stays untouched (not resident) until the pair count grows. "peak RSS" is the resident
-high-water mark of a cold pipeline in a fresh child process, above its resident size
-before (``ru_maxrss`` - ``/proc/self/statm``), divided by n.
+all particles owned (no ghosts); the sum is number density + divergence of ``u = x``.
+
+Times: best of ``--repeat`` runs, wall clock (``time.perf_counter``), in steady state: each
+run reuses the previous run's pair and kernel buffers (``build_pairs(reuse=...)``,
+``pair_kernel(out=...)``) as a time loop does; "cold" is the first build, into fresh
+memory. The CPU-time rate uses ``time.process_time`` (less inflated on a shared machine).
+
+Memory: resident high-water mark, measured in a fresh child process (``--rss-child``):
+``VmHWM`` after the stage minus ``VmRSS`` before the build (``/proc/self/status``; the same
+quantity as ``ru_maxrss``, which Linux would inherit from the parent), divided by n.
+"build" = ``build_pairs`` alone; "build+kernel+sum" with all results alive.
 
 Extension point: ``bench_one(n, comm)`` returns one row (a dict); ``COLUMNS`` lists the
 printed columns. Parallel variants (2 ranks, halo exchange) add keys to the row and columns
@@ -25,12 +24,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import subprocess
 import sys
 import time
-import tracemalloc
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -55,9 +52,8 @@ COLUMNS: List[Tuple[str, str, str]] = [
     ("rate_build", "build [Mpairs/s]", "{:.1f}"),
     ("rate_build_sum", "build+sum [Mpairs/s]", "{:.1f}"),
     ("rate_build_sum_cpu", "build+sum, CPU time [Mpairs/s]", "{:.1f}"),
-    ("mem_build", "peak build [B/particle]", "{:.0f}"),
-    ("mem_total", "peak total [B/particle]", "{:.0f}"),
-    ("rss_total", "peak RSS total [B/particle]", "{:.0f}"),
+    ("mem_build", "peak RSS build [B/particle]", "{:.0f}"),
+    ("mem_total", "peak RSS build+kernel+sum [B/particle]", "{:.0f}"),
 ]
 
 
@@ -88,41 +84,46 @@ def _pipeline(x: np.ndarray, h: float, kernel, V: np.ndarray,
             "c_build_sum": (c1 - c0) + (c3 - c2)}
 
 
-def _peak_bytes(fn: Callable[[], Any]) -> Tuple[float, Any]:
-    """tracemalloc peak of fn() above the memory traced before it, and fn's result."""
-    tracemalloc.start()
-    base = tracemalloc.get_traced_memory()[0]
-    result = fn()
-    peak = tracemalloc.get_traced_memory()[1] - base
-    tracemalloc.stop()
-    return peak, result
+def _status_bytes(field: str) -> int:
+    """A memory field of /proc/self/status (``VmRSS``, ``VmHWM``) in bytes."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) * 1024
+    raise OSError(f"no {field} in /proc/self/status")
 
 
-def _rss_child(n: int) -> float:
-    """Resident-memory increase (bytes) of one cold pipeline, in a fresh process.
+def _rss_child(n: int) -> Tuple[float, float]:
+    """Resident-memory increase (bytes) of a cold build, and of build + kernel + sum.
 
-    High-water marks only rise, so this runs alone in a child: ``ru_maxrss`` after the
-    pipeline minus the resident size (``/proc/self/statm``) before it.
+    Runs alone in a fresh process because high-water marks only rise: ``VmHWM`` after each
+    stage minus ``VmRSS`` before the build. (Not ``ru_maxrss``: Linux carries the parent's
+    high-water mark into a forked and exec'ed child.)
     """
     x = square_lattice(n)
     kernel = get_kernel(KERNEL, 2)
-    V = np.ones(len(x))
-    with open("/proc/self/statm") as f:
-        before = int(f.read().split()[1]) * resource.getpagesize()
-    keep = _pipeline(x, H_FACTOR, kernel, V)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # KiB on Linux
-    del keep
-    return float(peak - before)
+    h = H_FACTOR
+    before = _status_bytes("VmRSS")
+    pairs = build_pairs(x, len(x), kernel.support * h)
+    built = _status_bytes("VmHWM")
+    w, dw = pair_kernel(pairs, kernel, h)
+    sums = (op.number_density(pairs, w, len(x), float(kernel.w(0.0, h))),
+            op.divergence(pairs, dw, x, np.ones(len(x)), len(x)))
+    total = _status_bytes("VmHWM")
+    del pairs, w, dw, sums
+    return float(built - before), float(total - before)
 
 
-def _rss_per_particle(n: int) -> float:
-    """Run ``_rss_child`` in a subprocess; NaN where that is not possible."""
+def _rss_per_particle(n: int) -> Tuple[float, float]:
+    """``_rss_child`` in a subprocess, per particle; NaN where that is not possible."""
     try:
         out = subprocess.run([sys.executable, os.path.abspath(__file__), "--rss-child", str(n)],
                              capture_output=True, text=True, check=True, timeout=600)
-        return float(out.stdout.strip()) / len(square_lattice(n))
+        built, total = (float(v) for v in out.stdout.split())
+        m = len(square_lattice(n))
+        return built / m, total / m
     except (OSError, subprocess.SubprocessError, ValueError):
-        return float("nan")
+        return float("nan"), float("nan")
 
 
 def bench_one(n: int, comm: Optional[Any] = None, repeat: int = 3) -> Dict[str, Any]:
@@ -141,16 +142,14 @@ def bench_one(n: int, comm: Optional[Any] = None, repeat: int = 3) -> Dict[str, 
             best[key] = min(best.get(key, np.inf), res[key])
     n_pairs = res["pairs"].n_pairs
     del res
-    mem_build, _ = _peak_bytes(lambda: build_pairs(x, len(x), kernel.support * h))
-    mem_total, _ = _peak_bytes(lambda: _pipeline(x, h, kernel, V))
+    mem_build, mem_total = _rss_per_particle(n) if comm is None else (np.nan, np.nan)
     n = len(x)
     return {
         "n": n, "pairs": n_pairs, "pairs_per_particle": n_pairs / n, **best,
         "rate_build": n_pairs / best["t_build"] / 1e6,
         "rate_build_sum": n_pairs / (best["t_build"] + best["t_sum"]) / 1e6,
         "rate_build_sum_cpu": n_pairs / best["c_build_sum"] / 1e6,
-        "mem_build": mem_build / n, "mem_total": mem_total / n,
-        "rss_total": _rss_per_particle(n) if comm is None else float("nan"),
+        "mem_build": mem_build, "mem_total": mem_total,
     }
 
 
@@ -170,11 +169,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument("--rss-child", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.rss_child is not None:
-        print(_rss_child(args.rss_child))
+        print(*_rss_child(args.rss_child))
         return 0
     rows = [bench_one(int(s), None, args.repeat) for s in args.sizes]
     print(f"2D square lattice, {KERNEL}, h = {H_FACTOR} dx, serial; times: best of "
-          f"{args.repeat}; memory: tracemalloc peak per particle")
+          f"{args.repeat}; memory: resident high-water mark (VmHWM) per particle")
     print(markdown_table(rows))
     return 0
 
