@@ -172,7 +172,8 @@ def test_number_density_kernel_sum_and_masks():
     vals = np.stack([w, 2 * w], 1)
     np.testing.assert_allclose(op.kernel_sum(pairs, vals, n)[:, 1], 2 * (sigma - w0), rtol=1e-12)
     # A mask gives the same as the operator on the selected sub-list.
-    sel = (pairs.j % 3) != 0
+    sel = op.neighbour_mask(pairs, np.arange(n) % 3 != 0)
+    np.testing.assert_array_equal(sel, pairs.j % 3 != 0)
     sp = pairs.select(sel)
     f = np.sin(x[:, 0] * 7) + x[:, 1]
     for fn, args in [(op.gradient, (f, V, n)), (op.divergence, (x, V, n)),

@@ -71,6 +71,11 @@ def pair_F(pairs: Pairs, dwdr: np.ndarray, h: float,
     return dwdr * r / (r * r + (eps_factor * h) ** 2)
 
 
+def neighbour_mask(pairs: Pairs, flags: np.ndarray) -> np.ndarray:
+    """Per-pair mask ``sel = flags[j]`` from a per-particle boolean (e.g. ``phase == LIQUID``)."""
+    return np.take(np.asarray(flags, dtype=bool), pairs.j)
+
+
 def kernel_sum(pairs: Pairs, values: np.ndarray, n_query: int,
                sel: Optional[np.ndarray] = None) -> np.ndarray:
     """Generic scatter-add ``out_a = sum_b values_ab``; values (n_pairs,) or (n_pairs, k)."""

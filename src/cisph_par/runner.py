@@ -55,7 +55,8 @@ class Loop:
         self.cfg, self.sim, self.out, self.comm, self.quiet = cfg, sim, out, comm, quiet
         append = sim.t > 0
         self.series = SeriesWriter(comm, str(out / "series.csv"), SERIES_COLUMNS, append=append,
-                                   t_restart=sim.t if append else None)
+                                   # keep the row at the checkpoint's own time: it is not redone
+                                   t_restart=sim.t * (1 + 1e-12) + 1e-12 if append else None)
         names = [k for k in cfg.output.fields if k in sim.parts.f]
         self.fields = FieldWriter(comm, str(out), cfg.scene.dim, names, append=append)
         self.interval = cfg.output.interval or cfg.time.output_interval
@@ -109,7 +110,7 @@ def _checkpoint(loop: Loop) -> None:
     sim = loop.sim
     sim.parts.drop_ghosts()
     meta = {"t": sim.t, "step": sim.step_no, "scene": loop.cfg.scene.name,
-            "scene_toml": dumps(loop.cfg.raw), "next_out": loop.next_out}
+            "scene_toml": dumps(loop.cfg.raw), "liq_vol0": loop.liq_vol0}
     save_checkpoint(loop.comm, str(loop.out / "checkpoint.h5"), sim.parts, meta)
     sim.rebuild()
 
@@ -130,7 +131,7 @@ def _restart(cfg: Config, path: str, comm, petsc_args: list):
     parts = Particles(cfg.scene.dim, fields)
     sim = Simulation(cfg, comm, petsc_args, parts=parts, dec=dec)
     sim.t, sim.step_no = float(meta["t"]), int(meta["step"])
-    return sim
+    return sim, meta
 
 
 def _summary(loop: Loop, args) -> dict:
@@ -171,9 +172,10 @@ def run(cfg: Config, args, petsc_args: list, comm) -> int:
     out = Path(args.out or f"runs/{cfg.scene.name}")
     _prepare_dir(cfg, out, comm, bool(args.restart))
     stop = _Stop()
-    sim = (_restart(cfg, args.restart, comm, petsc_args) if args.restart
-           else Simulation(cfg, comm, petsc_args))
+    sim, meta = (_restart(cfg, args.restart, comm, petsc_args) if args.restart
+                 else (Simulation(cfg, comm, petsc_args), {}))
     loop = Loop(cfg, sim, out, comm, args.quiet)
+    loop.liq_vol0 = meta.get("liq_vol0")
     n_total = comm.allreduce(sim.parts.n_owned)
     if comm.rank == 0 and not args.quiet:
         print(f"{cfg.scene.name}: {n_total} particles on {comm.size} rank(s), dx {cfg.scene.dx:g}, "
