@@ -66,7 +66,8 @@ class Particles:
     def pack(self, names: Iterable[str], idx: np.ndarray) -> np.ndarray:
         """Rows ``idx`` of the named fields as one float64 matrix (k, ncols)."""
         names = list(names)
-        cols = [self.f[k][idx].reshape(len(idx), -1).astype(np.float64) for k in names]
+        cols = [self.f[k][idx].reshape(len(idx), self.dim if self.kinds[k][1] else 1)
+                .astype(np.float64) for k in names]
         if not cols:
             return np.zeros((len(idx), 0))
         return np.ascontiguousarray(np.hstack(cols))

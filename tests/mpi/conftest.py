@@ -18,7 +18,7 @@ def pytest_runtest_logreport(report):
     if report.failed:
         from mpi4py import MPI
         if MPI.COMM_WORLD.size > 1:
-            sys.stderr.write(f"\n[rank {MPI.COMM_WORLD.rank}] {report.nodeid} failed:\n"
-                             f"{report.longreprtext[-4000:]}\naborting the MPI job\n")
-            sys.stderr.flush()
+            msg = (f"\n[rank {MPI.COMM_WORLD.rank}] {report.nodeid} failed:\n"
+                   f"{report.longreprtext[-4000:]}\naborting the MPI job\n")
+            os.write(2, msg.encode())       # fd 2: pytest may be capturing sys.stderr
             MPI.COMM_WORLD.Abort(1)
