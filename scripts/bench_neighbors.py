@@ -65,12 +65,13 @@ def square_lattice(n: int, dx: float = 1.0) -> np.ndarray:
 
 
 def _pipeline(x: np.ndarray, h: float, kernel, V: np.ndarray,
-              prev: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
+              prev: Optional[Dict[str, Any]] = None, n_query: Optional[int] = None
+              ) -> Dict[str, Any]:
     """One pass: pairs, kernel values, number density + divergence, each timed.
 
     ``prev``: the previous pass, whose buffers are reused as a time loop would.
     """
-    n = len(x)
+    n = len(x) if n_query is None else n_query
     t0, c0 = time.perf_counter(), time.process_time()
     pairs = build_pairs(x, n, kernel.support * h, reuse=None if prev is None else prev["pairs"])
     t1, c1 = time.perf_counter(), time.process_time()
@@ -129,7 +130,7 @@ def _rss_per_particle(n: int) -> Tuple[float, float]:
 def bench_one(n: int, comm: Optional[Any] = None, repeat: int = 3) -> Dict[str, Any]:
     """Benchmark row for ~n particles; ``comm`` is an mpi4py communicator or None (serial)."""
     if comm is not None and comm.Get_size() > 1:
-        raise NotImplementedError("parallel columns are not implemented yet")
+        return bench_parallel(n, comm, repeat)
     x = square_lattice(n)
     kernel = get_kernel(KERNEL, 2)
     h = H_FACTOR * 1.0
@@ -153,6 +154,45 @@ def bench_one(n: int, comm: Optional[Any] = None, repeat: int = 3) -> Dict[str, 
     }
 
 
+def bench_parallel(n: int, comm: Any, repeat: int = 3) -> Dict[str, Any]:
+    """The same pipeline on this rank's RCB box, with its ghosts; times are the slowest rank's."""
+    from mpi4py import MPI
+    from cisph_par.parallel import Decomposition, build_halo
+    from cisph_par.particles import Particles
+    x_all = square_lattice(n)
+    kernel = get_kernel(KERNEL, 2)
+    h = H_FACTOR * 1.0
+    lo, hi = x_all.min(axis=0) - 0.5, x_all.max(axis=0) + 0.5
+    dec = Decomposition.from_points(x_all, comm.size, lo, hi, [False, False])
+    mine = dec.owner(x_all) == comm.rank
+    k = int(np.count_nonzero(mine))
+    parts = Particles(2, {"x": x_all[mine], "v": np.zeros((k, 2)), "m": np.ones(k),
+                          "rho": np.ones(k), "phase": np.zeros(k, np.int8),
+                          "gid": np.flatnonzero(mine)})
+    del x_all
+    t_halo = np.inf
+    for _ in range(max(repeat, 1)):
+        comm.Barrier()
+        t0 = time.perf_counter()
+        build_halo(parts, dec, comm, kernel.support * h)
+        t_halo = min(t_halo, comm.allreduce(time.perf_counter() - t0, MPI.MAX))
+    V = np.ones(parts.n)
+    res = _pipeline(parts.x, h, kernel, V, n_query=parts.n_owned)
+    best: Dict[str, float] = {"t_cold": res["t_build"]}
+    for _ in range(max(repeat, 1)):
+        res = _pipeline(parts.x, h, kernel, V, prev=res, n_query=parts.n_owned)
+        for key in ("t_build", "t_kernel", "t_sum", "c_build_sum"):
+            best[key] = min(best.get(key, np.inf), res[key])
+    best = {key: comm.allreduce(val, MPI.MAX) for key, val in best.items()}
+    n_pairs = comm.allreduce(res["pairs"].n_pairs)
+    per_rank = n_pairs / comm.size
+    return {"n": n, "pairs": n_pairs, "pairs_per_particle": n_pairs / n, **best,
+            "rate_build": per_rank / best["t_build"] / 1e6,
+            "rate_build_sum": per_rank / (best["t_build"] + best["t_sum"]) / 1e6,
+            "rate_build_sum_cpu": per_rank / best["c_build_sum"] / 1e6,
+            "mem_build": np.nan, "mem_total": np.nan, "t_halo": t_halo, "ranks": comm.size}
+
+
 def markdown_table(rows: List[Dict[str, Any]]) -> str:
     head = "| " + " | ".join(c[1] for c in COLUMNS) + " |"
     rule = "|" + "---:|" * len(COLUMNS)
@@ -171,7 +211,20 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.rss_child is not None:
         print(*_rss_child(args.rss_child))
         return 0
-    rows = [bench_one(int(s), None, args.repeat) for s in args.sizes]
+    from mpi4py import MPI
+    comm = MPI.COMM_WORLD
+    rows = [bench_one(int(s), comm if comm.size > 1 else None, args.repeat) for s in args.sizes]
+    if comm.rank:
+        return 0
+    if comm.size > 1:
+        print(f"2D square lattice, {KERNEL}, h = {H_FACTOR} dx, {comm.size} ranks (RCB); times: "
+              f"slowest rank, best of {args.repeat}; rates per rank")
+        print("| particles | pairs | halo exchange [s] | build [s] | sum [s] | build+sum [Mpairs/s/rank] |")
+        print("|---:|---:|---:|---:|---:|---:|")
+        for r in rows:
+            print(f"| {r['n']:,} | {r['pairs']:,} | {r['t_halo']:.4f} | {r['t_build']:.4f} | "
+                  f"{r['t_sum']:.4f} | {r['rate_build_sum']:.1f} |")
+        return 0
     print(f"2D square lattice, {KERNEL}, h = {H_FACTOR} dx, serial; times: best of "
           f"{args.repeat}; memory: resident high-water mark (VmHWM) per particle")
     print(markdown_table(rows))
