@@ -14,9 +14,6 @@ import traceback
 
 from .errors import CisphError, InputError
 
-COMMANDS = ("run", "rp", "validate")
-
-
 def split_petsc_args(argv: list) -> tuple:
     """Separate PETSc options (single dash + letter) from ours; keep their values with them."""
     ours, petsc = [], []

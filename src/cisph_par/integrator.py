@@ -180,10 +180,10 @@ class Simulation:
                 parts.p[:n][wall] = pw[wall]
                 self.halo.update(parts, ["p"])
 
-    def _liquid(self, g: PairGeom, dt: float) -> int:
+    def _liquid(self, g: PairGeom, dt: float, vol: np.ndarray) -> int:
         """Predictor, PPE solve; returns the KSP iterations."""
         parts, n = self.parts, self.parts.n_owned
-        ph, vol = parts.phase, parts.m / parts.rho
+        ph = parts.phase
         liq = ph[:n] == LIQUID
         ustar = parts.f["ustar"]
         ustar[:n] = parts.v[:n]
@@ -195,7 +195,7 @@ class Simulation:
         ustar[:n][liq] += dt * acc[liq]
         self.halo.update(parts, ["ustar"])
         p_inf = self.p_inf.scalar(self.t + dt)
-        indptr, cols, vals, rhs, _ = assemble_rows(
+        indptr, cols, vals, rhs = assemble_rows(
             g, ph, parts.f["row"], vol, ustar, parts.p, self.liq.rho, self.lc_liq["g_full"],
             p_inf, dt, self.liq_rows, self.pairs_liq)
         x0 = parts.p[:n][liq]
@@ -214,9 +214,10 @@ class Simulation:
                               f"({limit} limit) at step {self.step_no}, t = {self.t:.6g}")
         g = self._geom()
         self._gas_pressure(g)
-        its = self._liquid(g, dt) if self.liq is not None else 0
+        vol = parts.m / parts.rho       # after the gas density: one set of volumes per step
+        its = self._liquid(g, dt, vol) if self.liq is not None else 0
         n = parts.n_owned
-        ph, vol = parts.phase, parts.m / parts.rho
+        ph = parts.phase
         p_inf = self.p_inf.scalar(self.t + dt)
         if self.gas is not None:
             gas = ph[:n] == GAS

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import PHASE_CODES, WALL
-from .config import Config, Shape
+from .config import Config, Shape, shape_bounds
 from .errors import InputError
 
 
@@ -102,13 +102,8 @@ def _in_polygon(v: np.ndarray, x: np.ndarray) -> np.ndarray:
     return res
 
 
-def _bounds(shape: Shape, dim: int):
-    from .config import shape_bounds
-    return shape_bounds(shape, dim)
-
-
 def _fill(shape: Shape, dim: int, dx: float, kind: str, origin) -> np.ndarray:
-    lo, up = _bounds(shape, dim)
+    lo, up = shape_bounds(shape, dim)
     pts = lattice(lo, up, dx, kind, origin)
     return pts[inside(shape, pts)]
 

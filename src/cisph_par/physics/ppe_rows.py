@@ -62,4 +62,4 @@ def assemble_rows(g: PairGeom, phase: np.ndarray, row: np.ndarray, vol: np.ndarr
     offd[start] = False
     cols[offd] = row[j[liq_j]]
     vals[offd] = c[liq_j]
-    return indptr, cols, vals, rhs, div
+    return indptr, cols, vals, rhs
