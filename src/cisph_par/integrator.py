@@ -15,6 +15,7 @@ to the ghosts. Kernel values beyond ``rc`` are zero, so the padded list gives th
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,6 +87,8 @@ class Simulation:
             parts.add_field(name, np.float64 if vec else np.int64, vec)
         self.t, self.step_no, self.pattern = 0.0, 0, 0
         self.t_stop = math.inf          # the runner sets the next output time
+        # wall seconds per part of the step, for the step benchmark and summary.json
+        self.timers = dict.fromkeys(("neighbours", "ppe_assembly", "ppe_solve", "total"), 0.0)
         self.ppe = None
         if self.liq is not None:
             from .ppe import PPESolver
@@ -195,24 +198,31 @@ class Simulation:
         ustar[:n][liq] += dt * acc[liq]
         self.halo.update(parts, ["ustar"])
         p_inf = self.p_inf.scalar(self.t + dt)
+        t0 = time.perf_counter()
         indptr, cols, vals, rhs = assemble_rows(
             g, ph, parts.f["row"], vol, ustar, parts.p, self.liq.rho, self.lc_liq["g_full"],
             p_inf, dt, self.liq_rows, self.pairs_liq)
         x0 = parts.p[:n][liq]
+        t1 = time.perf_counter()
         p, its = self.ppe.solve(self.row_start, self.n_rows, indptr, cols, vals, rhs, x0,
                                 self.pattern, self.step_no)
+        t2 = time.perf_counter()
+        self.timers["ppe_assembly"] += t1 - t0
+        self.timers["ppe_solve"] += t2 - t1
         parts.p[:n][liq] = p
         self.halo.update(parts, ["p"])
         return its
 
     def step(self) -> StepInfo:
         """Advance one time step."""
+        t_start = time.perf_counter()
         parts = self.parts
         dt, limit = self.time_step()
         if dt < self.cfg.time.dt_min:
             raise UnstableRun(f"time step {dt:.3g} below the floor {self.cfg.time.dt_min:g} "
                               f"({limit} limit) at step {self.step_no}, t = {self.t:.6g}")
         g = self._geom()
+        t_geom = time.perf_counter() - t_start
         self._gas_pressure(g)
         vol = parts.m / parts.rho       # after the gas density: one set of volumes per step
         its = self._liquid(g, dt, vol) if self.liq is not None else 0
@@ -233,8 +243,17 @@ class Simulation:
         parts.x[:n][moving] += dt * parts.v[:n][moving]
         self.t += dt
         self.step_no += 1
+        t_nb = time.perf_counter()
         self._after_step()
+        self.timers["neighbours"] += t_geom + time.perf_counter() - t_nb
+        self.timers["total"] += time.perf_counter() - t_start
         return StepInfo(dt, limit, its)
+
+    def timing(self) -> dict:
+        """Seconds spent so far in each part of the step (this rank), ``rest`` included."""
+        tm = dict(self.timers)
+        tm["rest"] = tm["total"] - tm["neighbours"] - tm["ppe_assembly"] - tm["ppe_solve"]
+        return tm
 
     def _after_step(self) -> None:
         """Instability checks (collective) and the neighbour refresh for the next step."""
