@@ -1,4 +1,4 @@
-"""``python -m cisph_par run|rp|validate ...`` — also under ``mpirun -n N``.
+"""``python -m cisph_par run|rp|validate|sweep ...`` — also under ``mpirun -n N``.
 
 Our own options use two dashes (``--out``, ``--set``); PETSc options use one (``-ppe_ksp_type
 gmres``, ``-log_view``) and are handed to PETSc untouched, so the command line beats the
@@ -53,6 +53,13 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     val = sub.add_parser("validate", help="compare a finished run with its reference")
     val.add_argument("run_dir")
+    sw = sub.add_parser("sweep", help="speed against error over resolutions")
+    sw.add_argument("scene")
+    sw.add_argument("--dx", required=True, help="comma-separated spacings, e.g. 0.1,0.07,0.05")
+    sw.add_argument("--rtol", default=None, help="comma-separated PPE tolerances (default: the scene's)")
+    sw.add_argument("--out", help="sweep directory (default runs/<scene name>_sweep)")
+    sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    sw.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
 
 
@@ -69,6 +76,9 @@ def _dispatch(args, petsc_args: list, comm) -> int:
     if args.command == "run":
         from .runner import run
         return run(cfg, args, petsc_args, comm)
+    if args.command == "sweep":
+        from .sweep import cmd_sweep
+        return cmd_sweep(cfg, args, petsc_args, comm)
     raise InputError(f"unknown command {args.command}")
 
 

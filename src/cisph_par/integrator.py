@@ -30,7 +30,7 @@ from .physics import PairGeom, make_geom
 from .physics.gas import gas_density, isothermal_pressure
 from .physics.pressure import gas_pressure_accel, liquid_pressure_accel
 from .physics.ppe_rows import assemble_rows
-from .physics.viscosity import liquid_viscous_accel
+from .physics.viscosity import viscous_accel
 from .physics.walls import wall_pressure
 from .rp import AmbientPressure
 from .scene import build, lattice
@@ -151,8 +151,9 @@ class Simulation:
             lim["acoustic"] = cfl * h / (self.gas.c + umax)
         if umax > 0:
             lim["advective"] = cfl * h / umax
-        if self.liq is not None and self.liq.nu > 0:
-            lim["viscous"] = 0.125 * h * h / self.liq.nu
+        nu = max([ph.nu for ph in (self.liq, self.gas) if ph is not None] + [0.0])
+        if nu > 0:
+            lim["viscous"] = 0.125 * h * h / nu
         if self.gravity is not None and np.any(self.gravity):
             lim["body force"] = cfl * math.sqrt(h / float(np.linalg.norm(self.gravity)))
         name = min(lim, key=lim.get)
@@ -192,7 +193,8 @@ class Simulation:
         ustar[:n] = parts.v[:n]
         acc = np.zeros((n, self.dim))
         if self.liq.nu > 0:
-            acc += liquid_viscous_accel(g, parts.v, vol, ph, self.liq.nu, self.lc_liq["moment"])
+            acc += viscous_accel(g, parts.v, vol, ph, self.liq.nu, self.lc_liq["moment"],
+                                 (LIQUID,))
         if self.gravity is not None:
             acc += self.gravity
         ustar[:n][liq] += dt * acc[liq]
@@ -232,6 +234,9 @@ class Simulation:
         if self.gas is not None:
             gas = ph[:n] == GAS
             a = gas_pressure_accel(g, parts.p, parts.rho, vol, self.lc_gas["moment"])
+            if self.gas.nu > 0:
+                a += viscous_accel(g, parts.v, vol, ph, self.gas.nu, self.lc_gas["moment"],
+                                   (GAS, WALL))
             if self.gravity is not None:
                 a += self.gravity
             parts.v[:n][gas] += dt * a[gas]

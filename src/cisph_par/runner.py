@@ -2,20 +2,31 @@
 
 Writes into the run directory: ``scene.toml`` (the scene exactly as run, overrides applied),
 ``series.csv`` (one row per output time), ``fields.h5`` + ``fields.xdmf``, ``checkpoint.h5``
-and ``summary.json`` (with the errors against the scene's reference). Only rank 0 prints.
+and ``summary.json`` (with the errors against the scene's reference, the step timers, the
+output time and the mean KSP iterations). Only rank 0 prints.
+
+SIGTERM, SIGINT and SIGUSR1 stop the run cleanly at the end of the current step: checkpoint,
+files closed, exit 0 and a line saying how to resume. Under ``mpirun`` signal the rank
+processes (one is enough) or send SIGUSR1 to ``mpirun``: OpenMPI forwards SIGUSR1 as it is,
+but turns a SIGTERM to ``mpirun`` into SIGTERM-then-SIGKILL (after ``odls_base_sigkill_timeout``,
+1 s) and exits 1 itself. A restart checks the checkpoint before anything in the run directory
+is touched, and refuses (exit 2) a checkpoint of another scene.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
+import shlex
 import signal
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
 
-from .config import Config, dumps
+from .config import Config, dumps, from_dict
 from .diagnostics import measure
 from .errors import InputError
 
@@ -23,16 +34,27 @@ SERIES_COLUMNS = ["t", "R", "P_B", "P_inf", "step", "dt", "ksp_its", "kinetic_en
                   "gas_volume", "liquid_volume_drift", "mixing", "gas_umax", "wall_time"]
 
 
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1)
+
+
 class _Stop:
-    """SIGTERM/SIGINT set a flag; the loop checkpoints and exits cleanly at the next step."""
+    """SIGTERM/SIGINT/SIGUSR1 set a flag; the loop checkpoints and exits cleanly after the step.
+
+    A repeated signal changes nothing (a batch system may signal both ``mpirun`` and the
+    ranks); SIGKILL is the way to end a run at once, and leaves the last checkpoint intact.
+    """
 
     def __init__(self):
         self.flag = False
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, self._handler)
+        self._old = {sig: signal.signal(sig, self._handler) for sig in STOP_SIGNALS}
 
     def _handler(self, signum, frame):
         self.flag = True
+
+    def restore(self) -> None:
+        """Put back the handlers found (run() may be called more than once in a process)."""
+        for sig, old in self._old.items():
+            signal.signal(sig, old if old is not None else signal.SIG_DFL)
 
 
 def _prepare_dir(cfg: Config, out: Path, comm, restart: bool) -> None:
@@ -58,12 +80,15 @@ class Loop:
                                    # keep the row at the checkpoint's own time: it is not redone
                                    t_restart=sim.t * (1 + 1e-12) + 1e-12 if append else None)
         names = [k for k in cfg.output.fields if k in sim.parts.f]
-        self.fields = FieldWriter(comm, str(out), cfg.scene.dim, names, append=append)
+        self.fields = FieldWriter(comm, str(out), cfg.scene.dim, names, append=append,
+                                  t_restart=sim.t * (1 + 1e-12) + 1e-12 if append else None)
         self.interval = cfg.output.interval or cfg.time.output_interval
         self.ckpt_interval = cfg.output.checkpoint_interval or max(self.interval, cfg.time.t_end / 10)
         self.next_out = self._next(sim.t, self.interval)
         self.next_ckpt = self._next(sim.t, self.ckpt_interval)
         self.its, self.nsteps = [], 0
+        self.its_sum, self.its_n = 0, 0     # KSP iterations over the whole run, for the summary
+        self.t_output = 0.0                 # wall seconds in fields + series + checkpoint
         self.t_wall0 = time.perf_counter()
         self.t_print = self.t_wall0
         self.liq_vol0 = None
@@ -73,7 +98,14 @@ class Loop:
     def _next(t: float, every: float) -> float:
         return (math.floor(t / every + 1e-9) + 1) * every
 
+    def step_done(self, info) -> None:
+        self.nsteps += 1
+        self.its.append(info.ksp_its)
+        self.its_sum += info.ksp_its
+        self.its_n += 1
+
     def output(self, dt: float) -> None:
+        t0 = time.perf_counter()
         sim = self.sim
         d = measure(sim)
         if self.liq_vol0 is None:
@@ -90,6 +122,10 @@ class Loop:
         self.rows.append(row)
         self.its = []
         self.fields.write(sim.t, sim.step_no, sim.parts)
+        self.t_output += time.perf_counter() - t0
+
+    def close(self) -> None:
+        self.series.close()
 
     def progress(self, info, force: bool = False) -> None:
         now = time.perf_counter()
@@ -107,12 +143,94 @@ class Loop:
 
 def _checkpoint(loop: Loop) -> None:
     from .io import save_checkpoint
+    t0 = time.perf_counter()
     sim = loop.sim
     sim.parts.drop_ghosts()
     meta = {"t": sim.t, "step": sim.step_no, "scene": loop.cfg.scene.name,
             "scene_toml": dumps(loop.cfg.raw), "liq_vol0": loop.liq_vol0}
     save_checkpoint(loop.comm, str(loop.out / "checkpoint.h5"), sim.parts, meta)
     sim.rebuild()
+    loop.t_output += time.perf_counter() - t0
+
+
+# What a restart may change: when and how long to run, the solver, the output, the reference.
+# Everything that defines the particles and their physics must be the checkpoint's own.
+_SAME_ON_RESTART = {"scene": "scene", "domain": "domain", "regions": "region", "walls": "wall",
+                    "phases": "phase", "ambient": "ambient", "physics": "physics",
+                    "surface_tension": "surface_tension"}
+
+
+class _Text(str):
+    """A description, shown without quotes in a message."""
+
+    def __repr__(self) -> str:
+        return str(self)
+
+
+def _first_difference(a, b, path: str):
+    """(key path, value in a, value in b) of the first difference of two config values."""
+    if dataclasses.is_dataclass(a) and type(a) is type(b):
+        for f in dataclasses.fields(a):
+            d = _first_difference(getattr(a, f.name), getattr(b, f.name), f"{path}.{f.name}")
+            if d:
+                return d
+        return None
+    if isinstance(a, dict) and isinstance(b, dict) and a.keys() == b.keys():
+        for k in a:
+            d = _first_difference(a[k], b[k], f"{path}.{k}")
+            if d:
+                return d
+        return None
+    if (isinstance(a, tuple) and isinstance(b, tuple) and len(a) != len(b)
+            and any(dataclasses.is_dataclass(x) for x in a + b)):
+        return path, _Text(f"{len(a)} entries"), _Text(f"{len(b)} entries")
+    if (isinstance(a, tuple) and isinstance(b, tuple) and len(a) == len(b)
+            and any(dataclasses.is_dataclass(x) for x in a)):
+        for k, (x, y) in enumerate(zip(a, b)):
+            d = _first_difference(x, y, f"{path}[{k}]")
+            if d:
+                return d
+        return None
+    return None if a == b else (path, a, b)
+
+
+def _check_same_scene(cfg: Config, meta: dict, path: str) -> None:
+    """InputError unless the checkpoint was written by this scene (name, geometry, physics)."""
+    if meta.get("scene") != cfg.scene.name:
+        raise InputError(f"{path}: checkpoint of scene '{meta.get('scene')}', "
+                         f"not of '{cfg.scene.name}'")
+    text = meta.get("scene_toml")
+    if not isinstance(text, str):
+        return                      # an early checkpoint without its scene: the name must do
+    try:
+        old = from_dict(tomllib.loads(text), base=Path(cfg.source).parent)
+    except (tomllib.TOMLDecodeError, InputError) as exc:
+        raise InputError(f"{path}: the scene stored in the checkpoint is not valid "
+                         f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})")
+    for attr, key in _SAME_ON_RESTART.items():
+        d = _first_difference(getattr(old, attr), getattr(cfg, attr), key)
+        if d:
+            where, was, now = d
+            raise InputError(f"{path}: checkpoint of another scene: {where} is {was!r} there, "
+                             f"{now!r} here (a restart may change only time, solver, output "
+                             "and reference)")
+
+
+def _restart_meta(cfg: Config, path: str, comm) -> dict:
+    """Rank 0 checks the checkpoint's layout and scene; every rank gets the same verdict."""
+    from .io import checkpoint_meta
+    verdict = None
+    if comm.rank == 0:
+        try:
+            meta = checkpoint_meta(path)
+            _check_same_scene(cfg, meta, path)
+            verdict = (meta, None)
+        except InputError as exc:
+            verdict = (None, str(exc))
+    meta, err = comm.bcast(verdict)
+    if err:
+        raise InputError(err)
+    return meta
 
 
 def _restart(cfg: Config, path: str, comm, petsc_args: list):
@@ -122,9 +240,7 @@ def _restart(cfg: Config, path: str, comm, petsc_args: list):
     from .parallel import Decomposition
     from .particles import Particles
     fields, meta = load_checkpoint(comm, path)
-    if meta.get("scene") != cfg.scene.name:
-        raise InputError(f"{path}: checkpoint of scene '{meta.get('scene')}', "
-                         f"not of '{cfg.scene.name}'")
+    _check_same_scene(cfg, meta, path)     # the same on every rank: meta is rank 0's
     x_all = np.concatenate(comm.allgather(fields["x"]))
     dec = Decomposition.from_points(x_all, comm.size, cfg.domain.lower, cfg.domain.upper,
                                     cfg.domain.periodic)
@@ -135,22 +251,47 @@ def _restart(cfg: Config, path: str, comm, petsc_args: list):
 
 
 def _summary(loop: Loop, args) -> dict:
+    from mpi4py import MPI
+
     from .rp import problem_from_config
     from .validate import compare
     cfg, sim, comm = loop.cfg, loop.sim, loop.comm
     wall = time.perf_counter() - loop.t_wall0
     n_total = comm.allreduce(sim.parts.n_owned)
+    tm = sim.timing()
+    keys = sorted(tm)                               # the same keys on every rank
+    worst = np.array([tm[k] for k in keys] + [loop.t_output], dtype=float)
+    comm.Allreduce(MPI.IN_PLACE, worst, op=MPI.MAX)
     out = {"scene": cfg.scene.name, "scene_file": str(Path(cfg.source).resolve()),
            "overrides": list(args.set), "ranks": comm.size, "particles": n_total,
            "steps": sim.step_no, "t_end": sim.t, "wall_time_s": wall,
-           "particle_steps_per_s_per_rank": n_total * loop.nsteps / max(wall, 1e-9) / comm.size}
+           "particle_steps_per_s_per_rank": n_total * loop.nsteps / max(wall, 1e-9) / comm.size,
+           "restarted_from": args.restart, "steps_this_run": loop.nsteps,
+           "output_time_s": float(worst[-1]),
+           "timing": {k: float(v) for k, v in zip(keys, worst[:-1])},
+           "ksp_its_mean": loop.its_sum / loop.its_n if loop.its_n else None}
     problem = problem_from_config(cfg)
-    if problem is not None and loop.rows:
-        ser = {k: np.array([r[k] for r in loop.rows]) for k in ("t", "R", "P_B")}
+    ser = _whole_series(loop)
+    if problem is not None and len(ser["t"]):
         out["errors"] = compare(ser, problem, cfg.reference.window)
         out["reference"] = cfg.reference.model
         out["window"] = list(cfg.reference.window) if cfg.reference.window else None
     return out
+
+
+def _whole_series(loop: Loop) -> dict:
+    """t, R, P_B of the whole run: the rows kept from before a restart, then this run's."""
+    old = loop.comm.bcast(loop.series.kept_rows if loop.comm.rank == 0 else None)
+    cols = ("t", "R", "P_B")
+    rows = []
+    for r in old:
+        try:
+            rows.append(tuple(float(r[k]) for k in cols))
+        except (KeyError, TypeError, ValueError):
+            continue
+    rows += [tuple(float(r[k]) for k in cols) for r in loop.rows]
+    arr = np.array(rows, dtype=float).reshape(-1, 3)
+    return {k: arr[:, i] for i, k in enumerate(cols)}
 
 
 def _print_summary(s: dict) -> None:
@@ -166,15 +307,39 @@ def _print_summary(s: dict) -> None:
               f"e_P = {e['e_P_2']:.4f} (max-norm {e['e_P_max']:.4f})")
 
 
+def _resume_command(cfg: Config, args, petsc_args: list, out: Path, comm) -> str:
+    cmd = ["python", "-m", "cisph_par", "run", str(cfg.source), "--out", str(out)]
+    for a in args.set:
+        cmd += ["--set", a]
+    cmd += ["--restart", str(out / "checkpoint.h5")] + (["--quiet"] if args.quiet else [])
+    cmd += list(petsc_args)
+    if comm.size > 1:
+        cmd = ["mpirun", "-n", str(comm.size)] + cmd
+    return shlex.join(cmd)
+
+
 def run(cfg: Config, args, petsc_args: list, comm) -> int:
     """Run a scene to ``time.t_end``; returns the exit status."""
     from .integrator import Simulation
     out = Path(args.out or f"runs/{cfg.scene.name}")
+    if args.restart:                # check the checkpoint before anything in ``out`` changes
+        _restart_meta(cfg, args.restart, comm)
     _prepare_dir(cfg, out, comm, bool(args.restart))
-    stop = _Stop()
     sim, meta = (_restart(cfg, args.restart, comm, petsc_args) if args.restart
                  else (Simulation(cfg, comm, petsc_args), {}))
-    loop = Loop(cfg, sim, out, comm, args.quiet)
+    stop = _Stop()          # after PETSc and MPI are up, so no library replaces the handlers
+    loop = None
+    try:
+        loop = Loop(cfg, sim, out, comm, args.quiet)
+        return _loop(loop, sim, cfg, args, petsc_args, out, comm, stop, meta)
+    finally:
+        stop.restore()
+        if loop is not None:
+            loop.close()
+
+
+def _loop(loop: Loop, sim, cfg: Config, args, petsc_args: list, out: Path, comm, stop,
+          meta: dict) -> int:
     loop.liq_vol0 = meta.get("liq_vol0")
     n_total = comm.allreduce(sim.parts.n_owned)
     if comm.rank == 0 and not args.quiet:
@@ -187,8 +352,7 @@ def run(cfg: Config, args, petsc_args: list, comm) -> int:
     while sim.t < t_end * (1 - 1e-12):
         sim.t_stop = min(loop.next_out, t_end)
         info = sim.step()
-        loop.nsteps += 1
-        loop.its.append(info.ksp_its)
+        loop.step_done(info)
         if sim.t >= loop.next_out * (1 - 1e-12) or sim.t >= t_end * (1 - 1e-12):
             loop.output(info.dt)
             loop.next_out = Loop._next(sim.t, loop.interval)
@@ -198,12 +362,14 @@ def run(cfg: Config, args, petsc_args: list, comm) -> int:
         loop.progress(info)
         if comm.allreduce(stop.flag, op=_lor()):
             _checkpoint(loop)
+            loop.close()
             if comm.rank == 0:
                 print(f"stopped by signal at t = {sim.t:.6g} (step {sim.step_no}); checkpoint "
-                      f"written. Resume with: python -m cisph_par run {cfg.source} --out {out} "
-                      f"--restart {out / 'checkpoint.h5'}", flush=True)
+                      f"written. Resume with: "
+                      f"{_resume_command(cfg, args, petsc_args, out, comm)}", flush=True)
             return 0
     _checkpoint(loop)
+    loop.close()
     summary = _summary(loop, args)
     if comm.rank == 0:
         tmp = out / "summary.json.tmp"

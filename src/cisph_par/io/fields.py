@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Sequence
@@ -157,17 +158,36 @@ def xdmf_text(outputs: Sequence[_Output], h5_name: str = H5_NAME) -> str:
     return '<?xml version="1.0" ?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
-def _scan(f: h5py.File) -> list[_Output]:
-    """The outputs stored in an existing fields file (for a restart)."""
-    outs = []
+def _scan(f: h5py.File) -> tuple[list[_Output], list[str]]:
+    """The outputs stored in an existing fields file (for a restart), and the names of groups
+    that a crash left incomplete (attributes or datasets missing, wrong row counts)."""
+    outs, broken = [], []
     for name, grp in f.items():
-        if not isinstance(grp, h5py.Group) or "t" not in grp.attrs:
+        if not isinstance(grp, h5py.Group):
             continue
-        fields = [(k, grp[k].dtype.str, tuple(grp[k].shape[1:]))
-                  for k in json.loads(grp.attrs["fields"])]
-        outs.append(_Output(name, float(grp.attrs["t"]), int(grp.attrs["step"]),
-                            int(grp.attrs["n"]), fields))
-    return sorted(outs, key=lambda o: o.t)
+        try:
+            t, step, n = float(grp.attrs["t"]), int(grp.attrs["step"]), int(grp.attrs["n"])
+            fields = []
+            for k in json.loads(grp.attrs["fields"]):
+                dset = grp[k]
+                if not isinstance(dset, h5py.Dataset) or dset.shape[0] != n:
+                    raise ValueError(f"{name}/{k}: not a dataset of {n} rows")
+                fields.append((k, dset.dtype.str, tuple(dset.shape[1:])))
+        except Exception:  # KeyError, ValueError, a damaged object: the output is not usable
+            broken.append(name)
+            continue
+        outs.append(_Output(name, t, step, n, fields))
+    return sorted(outs, key=lambda o: o.t), broken
+
+
+def _set_aside(path: str) -> str:
+    """Rename a damaged file to ``path.damaged`` (or ``.damaged.N``), never over another."""
+    k, aside = 0, path + ".damaged"
+    while os.path.exists(aside):
+        k += 1
+        aside = f"{path}.damaged.{k}"
+    os.replace(path, aside)
+    return aside
 
 
 # ---------------------------------------------------------------------------------------------
@@ -180,7 +200,10 @@ class FieldWriter:
     Collective: every rank of ``comm`` constructs it and calls :meth:`write` together. The
     series is kept monotonic in time: writing time ``t`` first removes stored outputs at times
     ``>= t``, so a restart (``append=True``) continues the file without duplicates; pass
-    ``t_restart`` to drop them at once even if the first new output comes later.
+    ``t_restart`` to drop them at once even if the first new output comes later. Outputs that a
+    crash left incomplete are dropped on a restart; a file that HDF5 cannot open at all is kept
+    as ``fields.h5.damaged`` (a one-line warning says so) and a new ``fields.h5`` is begun, so a
+    crash during an output never blocks the restart from the last checkpoint.
     """
 
     def __init__(self, comm, out_dir: str, dim: int, names: list[str], append: bool = False,
@@ -194,7 +217,9 @@ class FieldWriter:
         resume = self._prepare(out_dir, append)
         if resume:
             with open_mpio(self.h5_path, "a", comm) as f:
-                self._outputs = _scan(f)
+                self._outputs, broken = _scan(f)
+                for name in broken:  # same file, same list on every rank: deleted collectively
+                    del f[name]
                 if t_restart is not None:
                     self._drop_from(f, float(comm.bcast(t_restart)))
         else:
@@ -208,17 +233,32 @@ class FieldWriter:
         if self.comm.rank == 0:
             try:
                 os.makedirs(out_dir, exist_ok=True)
+            except OSError as exc:
+                verdict = (False, f"{out_dir}: cannot create the directory: {first_line(exc)}")
+            else:
                 if append and os.path.exists(self.h5_path):
-                    with h5py.File(self.h5_path, "r"):
-                        pass
-                    verdict = (True, None)
-            except Exception as exc:  # any failure must reach every rank, not just rank 0
-                verdict = (False, f"{self.h5_path}: cannot continue the fields file: "
-                                  f"{first_line(exc)}")
+                    verdict = self._check_existing()
         resume, err = self.comm.bcast(verdict)
         if err:
             raise InputError(err)
         return resume
+
+    def _check_existing(self) -> tuple[bool, str | None]:
+        """Rank 0: (True, None) if the file can be continued; an unreadable one is set aside."""
+        try:
+            with h5py.File(self.h5_path, "r") as f:
+                _scan(f)
+            return True, None
+        except Exception as exc:  # HDF5 cannot open it: a crash during an output damaged it
+            reason = first_line(exc)
+        try:
+            aside = _set_aside(self.h5_path)
+        except OSError as exc:
+            return False, (f"{self.h5_path}: cannot continue the fields file ({reason}) "
+                           f"nor move it aside: {first_line(exc)}")
+        print(f"cisph_par: warning: {self.h5_path} is damaged ({reason}); kept as {aside}, "
+              "outputs continue in a new fields file", file=sys.stderr, flush=True)
+        return False, None
 
     def _drop_from(self, f: h5py.File, t: float, group: str | None = None) -> None:
         """Delete stored outputs at times >= ``t`` (and ``group``), collectively."""

@@ -68,6 +68,7 @@ class SeriesWriter:
         if len(set(self.columns)) != len(self.columns):
             raise ValueError(f"series columns repeat: {self.columns}")
         self._fh: IO[str] | None = None
+        self.kept_rows: list[dict] = []  # rank 0: the earlier rows continued on a restart (text)
         err = None
         if comm.rank == 0:
             try:
@@ -82,6 +83,7 @@ class SeriesWriter:
     def _open(self, append: bool, t_restart: float | None) -> None:
         """Rank 0: start the file, or rewrite the kept rows of an existing one, then append."""
         rows = _kept_rows(self.path, t_restart) if append and os.path.exists(self.path) else []
+        self.kept_rows = rows
         tmp = self.path + ".tmp"
         with open(tmp, "w", newline="") as fh:
             # columns present before but not now are dropped; new ones are empty in old rows
