@@ -9,47 +9,51 @@ from cisph_par.neighbors import build_pairs
 from cisph_par.physics import make_geom
 from cisph_par.physics.gas import gas_density
 from cisph_par.physics.ppe_rows import assemble_rows
-from cisph_par.physics.pressure import liquid_pressure_accel
-from cisph_par.physics.viscosity import viscous_accel
+from cisph_par.physics.pressure import pressure_accel
+from cisph_par.physics.viscosity import pair_viscosity, viscous_accel
 from cisph_par.scene import lattice
 
 DX, H = 0.1, 0.13
 K = get_kernel("wendland_c2", 2)
 
 
-def block(n=14, kind="square"):
+def block(n=14, kind="square", phase_of=lambda x: np.full(len(x), LIQUID, np.int8)):
     x = lattice([0, 0], [n * DX, n * DX], DX, kind)
     centre = np.all(np.abs(x - n * DX / 2) < 0.3, axis=1)
     order = np.argsort(~centre, kind="stable")          # interior rows first: full support
     x = x[order]
     nq = int(centre.sum())
     pairs = build_pairs(x, nq, K.support * H)
-    return x, nq, make_geom(pairs.i.astype(np.int64), pairs.j.astype(np.int64), x, K, H, nq)
+    i, j = pairs.i.astype(np.int64), pairs.j.astype(np.int64)
+    phase = phase_of(x)
+    return x, nq, make_geom(i, j, x, K, H, nq, phase[i], phase[j]), phase
 
 
 def test_viscosity_vanishes_on_linear_velocity_and_damps_noise():
-    x, nq, g = block()
-    phase = np.full(len(x), LIQUID, np.int8)
+    x, nq, g, phase = block()
     vol = np.full(len(x), DX * DX)
     m = lattice_constants(K, H, DX, 2, "square")["moment"]
+    nu = pair_viscosity(g.phi, g.phj, {LIQUID: (0.01, (LIQUID,))})
     v = x @ np.array([[0.3, -0.2], [0.1, 0.5]]).T + [1.0, 2.0]     # any linear field
-    acc = viscous_accel(g, v, vol, phase, 0.01, m, (LIQUID,))
+    acc = viscous_accel(g, v, vol, nu, m)
     assert np.max(np.abs(acc)) < 1e-10
     rng = np.random.default_rng(0)
     noise = rng.normal(size=v.shape) * 1e-3
-    acc = viscous_accel(g, noise, vol, phase, 0.01, m, (LIQUID,))
+    acc = viscous_accel(g, noise, vol, nu, m)
     assert np.sum(acc * noise[:nq]) < 0                             # it dissipates
 
 
 def test_corrected_gas_density_is_exact_next_to_liquid_and_wall():
-    x, nq, g = block(kind="staggered")
+    def phases(x):
+        ph = np.where(x[:, 1] < 0.7, GAS, LIQUID).astype(np.int8)
+        ph[x[:, 1] < 0.45] = WALL
+        return ph
+    x, nq, g, phase = block(kind="staggered", phase_of=phases)
     lc = lattice_constants(K, H, DX, 2, "staggered")
-    phase = np.where(x[:, 1] < 0.7, GAS, LIQUID).astype(np.int8)
-    phase[x[:, 1] < 0.45] = WALL
     rho_g = 2.0
     m = np.where(phase == GAS, rho_g * DX * DX, 1000 * DX * DX)
     vol = np.full(len(x), DX * DX)
-    rho = gas_density(g, m, vol, phase, float(K.w(0.0, H)), lc["sigma0"])
+    rho = gas_density(g, m, vol, float(K.w(0.0, H)), lc["sigma0"])
     gas = phase[:nq] == GAS
     assert gas.any()
     assert np.max(np.abs(rho[gas] / rho_g - 1)) < 2e-3
@@ -58,21 +62,19 @@ def test_corrected_gas_density_is_exact_next_to_liquid_and_wall():
 def test_ppe_rows_give_linear_pressure_and_exact_force():
     """A rigid liquid between a gas at P_B and a free surface at P_inf: the PPE's solution
     makes the eq. 6 force per unit over-pressure right in the interior."""
-    x, nq, g = block()
-    phase = np.full(len(x), LIQUID, np.int8)
+    x, nq, g, phase = block()
     vol = np.full(len(x), DX * DX)
     lc = lattice_constants(K, H, DX, 2, "square")
     p = 20.0 + 3.0 * x[:, 1]                      # a linear pressure everywhere
-    a = liquid_pressure_accel(g, p, np.full(len(x), 1000.0), vol, 20.0, lc["moment"])
+    a = pressure_accel(g, p, np.full(len(x), 1000.0), vol, 20.0, lc["moment"])
     assert np.allclose(a, [0.0, -3.0 / 1000.0], rtol=1e-9, atol=1e-12)
     liq_rows = np.arange(nq)
     row = np.full(len(x), -1)
     row[:nq] = np.arange(nq)
     pairs_liq = np.ones(len(g.i), bool)
     # unknowns: the interior; every other particle a known (Dirichlet) value of the same field
-    phase_k = phase.copy()
-    phase_k[nq:] = GAS
-    indptr, cols, vals, rhs = assemble_rows(g, phase_k, row, vol, np.zeros_like(x), p, 1000.0,
+    g.phj = np.where(g.j < nq, LIQUID, GAS).astype(np.int8)
+    indptr, cols, vals, rhs = assemble_rows(g, row, vol, np.zeros_like(x), p, 1000.0,
                                             lc["g_full"], 20.0, 1.0, liq_rows, pairs_liq)
     import scipy.sparse as sp
     from scipy.sparse.linalg import spsolve

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cisph_par.analysis import crossing_frequency
 from cisph_par import rp
 from cisph_par.errors import InputError
 
@@ -25,15 +26,6 @@ def make(model: str, *, amplitude: float = 0.0, nu: float = 0.0, S: float = 0.1,
         base = rp.RPProblem(model, 1.0, 2.0, p_b0, 1.0, rp.AmbientPressure(1.0, amplitude, period_factor * T),
                             S=S, nu_L=nu, R_init=R_init)
     return base, T
-
-
-def crossing_frequency(t: np.ndarray, x: np.ndarray) -> float:
-    """Frequency from the upward zero crossings of ``x``, linearly interpolated (the signal is nearly
-    straight at a crossing). Upward only: the O(amplitude) mean shift of a nonlinear oscillation
-    moves up and down crossings in opposite directions."""
-    s = np.nonzero((x[:-1] < 0) & (x[1:] >= 0))[0]
-    tc = t[s] - x[s] * (t[s + 1] - t[s]) / (x[s + 1] - x[s])
-    return (len(tc) - 1) / (tc[-1] - tc[0])
 
 
 @pytest.mark.parametrize("model", rp.MODELS)
@@ -58,7 +50,7 @@ def test_free_oscillation_frequency(model: str, nu: float) -> None:
     # 1e-4 perturbation: the amplitude-dependent frequency shift is O(1e-8), far below 1e-3.
     problem, T = make(model, nu=nu, R_init=1.0 + 1e-4)
     sol = rp.solve(problem, 10 * T, T / 200)
-    f_num = crossing_frequency(sol.t, sol.R - problem.R0)
+    f_num, _ = crossing_frequency(sol.t, sol.R - problem.R0)
     f_lin = rp.natural_frequency(problem)
     rel = abs(f_num / f_lin - 1.0)
     print(f"{model} nu={nu}: f_linear = {f_lin:.8g}, f_measured = {f_num:.8g}, rel. error {rel:.2e}")

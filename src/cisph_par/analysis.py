@@ -65,6 +65,19 @@ def errors(t_run: Sequence[float], X_run: Sequence[float], t_ref: Sequence[float
     return out
 
 
+def crossing_frequency(t: Sequence[float], x: Sequence[float]) -> tuple[float, int]:
+    """Frequency from the upward zero crossings of ``x`` (linearly interpolated: the signal is
+    nearly straight at a crossing), and the number of whole periods it spans. Upward only: the
+    O(amplitude) mean shift of a nonlinear oscillation moves up and down crossings in opposite
+    directions. Returns ``(nan, 0)`` with fewer than two crossings."""
+    t, x = np.asarray(t, float), np.asarray(x, float)
+    s = np.nonzero((x[:-1] < 0) & (x[1:] >= 0))[0]
+    if len(s) < 2:
+        return float("nan"), 0
+    tc = t[s] - x[s] * (t[s + 1] - t[s]) / (x[s + 1] - x[s])
+    return (len(tc) - 1) / (tc[-1] - tc[0]), len(tc) - 1
+
+
 def dft(t: Sequence[float], x: Sequence[float], n: Optional[int] = None) -> tuple[np.ndarray, np.ndarray]:
     """One-sided amplitude spectrum of ``x(t)``.
 

@@ -36,7 +36,7 @@ def measure(sim, geom=None) -> dict:
     ke = 0.5 * np.sum(parts.m[:n] * np.sum(parts.v[:n] ** 2, axis=1) * (ph != 2))
     if geom is None:
         geom = sim._geom()
-    liq_j = parts.phase[geom.j] == LIQUID
+    liq_j = geom.phj == LIQUID
     sig_l = sim.w0 + geom.sum(np.where(liq_j, geom.w, 0.0))
     allv = parts.m[geom.j] / parts.rho[geom.j] * geom.w
     frac_l = geom.sum(np.where(liq_j, allv, 0.0)) / np.maximum(geom.sum(allv), 1e-300)

@@ -28,9 +28,9 @@ from .neighbors import build_pairs
 from .parallel import build_halo, distribute, migrate
 from .physics import PairGeom, make_geom
 from .physics.gas import gas_density, isothermal_pressure
-from .physics.pressure import gas_pressure_accel, liquid_pressure_accel
+from .physics.pressure import pressure_accel
 from .physics.ppe_rows import assemble_rows
-from .physics.viscosity import viscous_accel
+from .physics.viscosity import pair_viscosity, viscous_accel
 from .physics.walls import wall_pressure
 from .rp import AmbientPressure
 from .scene import build, lattice
@@ -80,6 +80,7 @@ class Simulation:
         self.lc_gas = lattice_constants(self.kernel, self.h, self.dx, self.dim, gas_kind)
         self.w0 = float(self.kernel.w(0.0, self.h))
         self.gravity = np.asarray(cfg.physics.gravity) if cfg.physics.gravity else None
+        self.cfg_nu = [ph.nu for ph in cfg.phases.values()]   # no viscosity: no viscous pass
         if parts is None:
             parts, dec = distribute(build(cfg), comm, cfg)
         self.parts, self.dec = parts, dec
@@ -124,6 +125,12 @@ class Simulation:
         row[self.liq_rows] = self.row_start + np.arange(n_liq)
         self.halo.update(parts, ["row"])
         self.pairs_liq = liq[self.pi]
+        ph = parts.phase
+        self.phi, self.phj = ph[self.pi], ph[self.pj]
+        nus = {LIQUID: (self.liq.nu if self.liq else 0.0, (LIQUID,)),
+               GAS: (self.gas.nu if self.gas else 0.0, (GAS, WALL))}
+        self.nu_pair = pair_viscosity(self.phi, self.phj, nus)
+        self.moment = np.where(ph[:n] == GAS, self.lc_gas["moment"], self.lc_liq["moment"])
         self.x_built = parts.x[:n].copy()
         self.pattern += 1
 
@@ -165,7 +172,8 @@ class Simulation:
 
     # ------------------------------------------------------------------ the step
     def _geom(self) -> PairGeom:
-        return make_geom(self.pi, self.pj, self.parts.x, self.kernel, self.h, self.parts.n_owned)
+        return make_geom(self.pi, self.pj, self.parts.x, self.kernel, self.h, self.parts.n_owned,
+                         self.phi, self.phj)
 
     def _gas_pressure(self, g: PairGeom) -> None:
         """Gas density and pressure on owned gas, then wall pressure; both sent to the ghosts."""
@@ -174,35 +182,29 @@ class Simulation:
         if self.gas is not None:
             gas = ph[:n] == GAS
             vol = parts.m / parts.rho
-            rho = gas_density(g, parts.m, vol, ph, self.w0, self.lc_gas["sigma0"])
+            rho = gas_density(g, parts.m, vol, self.w0, self.lc_gas["sigma0"])
             parts.rho[:n][gas] = rho[gas]
             parts.p[:n][gas] = isothermal_pressure(rho[gas], self.gas.c)
             self.halo.update(parts, ["rho", "p"])
             wall = ph[:n] == WALL
             if self.cfg.walls:      # a collective call: decided by the scene, not by this rank
-                pw = wall_pressure(g, parts.p, ph, self.p_inf.scalar(self.t))
+                pw = wall_pressure(g, parts.p, self.p_inf.scalar(self.t))
                 parts.p[:n][wall] = pw[wall]
                 self.halo.update(parts, ["p"])
 
-    def _liquid(self, g: PairGeom, dt: float, vol: np.ndarray) -> int:
+    def _liquid(self, g: PairGeom, dt: float, vol: np.ndarray, acc: np.ndarray) -> int:
         """Predictor, PPE solve; returns the KSP iterations."""
         parts, n = self.parts, self.parts.n_owned
         ph = parts.phase
         liq = ph[:n] == LIQUID
         ustar = parts.f["ustar"]
         ustar[:n] = parts.v[:n]
-        acc = np.zeros((n, self.dim))
-        if self.liq.nu > 0:
-            acc += viscous_accel(g, parts.v, vol, ph, self.liq.nu, self.lc_liq["moment"],
-                                 (LIQUID,))
-        if self.gravity is not None:
-            acc += self.gravity
         ustar[:n][liq] += dt * acc[liq]
         self.halo.update(parts, ["ustar"])
         p_inf = self.p_inf.scalar(self.t + dt)
         t0 = time.perf_counter()
         indptr, cols, vals, rhs = assemble_rows(
-            g, ph, parts.f["row"], vol, ustar, parts.p, self.liq.rho, self.lc_liq["g_full"],
+            g, parts.f["row"], vol, ustar, parts.p, self.liq.rho, self.lc_liq["g_full"],
             p_inf, dt, self.liq_rows, self.pairs_liq)
         x0 = parts.p[:n][liq]
         t1 = time.perf_counter()
@@ -227,23 +229,21 @@ class Simulation:
         t_geom = time.perf_counter() - t_start
         self._gas_pressure(g)
         vol = parts.m / parts.rho       # after the gas density: one set of volumes per step
-        its = self._liquid(g, dt, vol) if self.liq is not None else 0
         n = parts.n_owned
         ph = parts.phase
-        p_inf = self.p_inf.scalar(self.t + dt)
-        if self.gas is not None:
-            gas = ph[:n] == GAS
-            a = gas_pressure_accel(g, parts.p, parts.rho, vol, self.lc_gas["moment"])
-            if self.gas.nu > 0:
-                a += viscous_accel(g, parts.v, vol, ph, self.gas.nu, self.lc_gas["moment"],
-                                   (GAS, WALL))
-            if self.gravity is not None:
-                a += self.gravity
-            parts.v[:n][gas] += dt * a[gas]
-        if self.liq is not None:
-            liq = ph[:n] == LIQUID
-            a = liquid_pressure_accel(g, parts.p, parts.rho, vol, p_inf, self.lc_liq["moment"])
-            parts.v[:n][liq] = parts.f["ustar"][:n][liq] + dt * a[liq]
+        # non-pressure forces, from u^n, for the gas and the liquid's predictor alike
+        acc = np.zeros((n, self.dim))
+        if np.any(self.cfg_nu):
+            acc += viscous_accel(g, parts.v, vol, self.nu_pair, self.moment)
+        if self.gravity is not None:
+            acc += self.gravity
+        its = self._liquid(g, dt, vol, acc) if self.liq is not None else 0
+        a = pressure_accel(g, parts.p, parts.rho, vol, self.p_inf.scalar(self.t + dt),
+                           self.moment)
+        gas = ph[:n] == GAS
+        parts.v[:n][gas] += dt * (a[gas] + acc[gas])
+        liq = ph[:n] == LIQUID
+        parts.v[:n][liq] = parts.f["ustar"][:n][liq] + dt * a[liq]
         moving = ph[:n] != WALL
         parts.x[:n][moving] += dt * parts.v[:n][moving]
         self.t += dt

@@ -24,6 +24,8 @@ class PairGeom:
     gradw: np.ndarray      # grad_a W_ab, (n_pairs, dim)
     F: np.ndarray          # eq. 2
     n_owned: int
+    phi: np.ndarray = None   # phase of i and of j per pair (fixed between neighbour rebuilds)
+    phj: np.ndarray = None
 
     def sum(self, values: np.ndarray) -> np.ndarray:
         """Scatter-add per-pair values (n_pairs,) or (n_pairs, k) onto the owned rows."""
@@ -33,7 +35,7 @@ class PairGeom:
                          for k in range(values.shape[1])], axis=1)
 
 
-def make_geom(i, j, x, kernel, h: float, n_owned: int) -> PairGeom:
+def make_geom(i, j, x, kernel, h: float, n_owned: int, phi=None, phj=None) -> PairGeom:
     """Recompute separations and kernel values of a fixed pair list at the current positions."""
     rij = x[i] - x[j]
     r = np.sqrt(np.einsum("pk,pk->p", rij, rij))
@@ -41,4 +43,4 @@ def make_geom(i, j, x, kernel, h: float, n_owned: int) -> PairGeom:
     with np.errstate(invalid="ignore", divide="ignore"):
         gradw = rij * np.where(r > 0, dw / r, 0.0)[:, None]
     F = dw * r / (r * r + (0.01 * h) ** 2)
-    return PairGeom(i, j, rij, r, w, gradw, F, n_owned)
+    return PairGeom(i, j, rij, r, w, gradw, F, n_owned, phi, phj)

@@ -7,8 +7,8 @@ from .. import GAS
 from . import PairGeom
 
 
-def gas_density(g: PairGeom, m: np.ndarray, vol: np.ndarray, phase: np.ndarray,
-                w0: float, sigma0: float) -> np.ndarray:
+def gas_density(g: PairGeom, m: np.ndarray, vol: np.ndarray, w0: float,
+                sigma0: float) -> np.ndarray:
     """Gas-only summation, corrected for the kernel volume the non-gas neighbours take.
 
     ``rho_a = (m_a W(0) + sum_{b gas} m_b W_ab) / (sigma_0 - sum_{b non-gas} V_b W_ab)``, with
@@ -19,7 +19,7 @@ def gas_density(g: PairGeom, m: np.ndarray, vol: np.ndarray, phase: np.ndarray,
     fills removes that bias. Returned for every owned particle; only gas rows are meaningful.
     """
     n = g.n_owned
-    gas_j = phase[g.j] == GAS
+    gas_j = g.phj == GAS
     num = m[:n] * w0 + g.sum(np.where(gas_j, m[g.j] * g.w, 0.0))
     other = g.sum(np.where(gas_j, 0.0, vol[g.j] * g.w))
     return num / np.maximum(sigma0 - other, 0.05 * sigma0)

@@ -23,7 +23,7 @@ from .. import LIQUID
 from . import PairGeom
 
 
-def assemble_rows(g: PairGeom, phase: np.ndarray, row: np.ndarray, vol: np.ndarray,
+def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
                   ustar: np.ndarray, p: np.ndarray, rho_l: float, g_full: float,
                   p_inf: float, dt: float, liq_rows: np.ndarray, pairs_liq: np.ndarray):
     """Return ``(indptr, cols, vals, rhs)`` for the owned liquid rows ``liq_rows``.
@@ -35,7 +35,7 @@ def assemble_rows(g: PairGeom, phase: np.ndarray, row: np.ndarray, vol: np.ndarr
     i, j = g.i[pairs_liq], g.j[pairs_liq]
     F, gw = g.F[pairs_liq], g.gradw[pairs_liq]
     c = 2.0 * vol[j] * F / rho_l                       # <= 0
-    liq_j = phase[j] == LIQUID
+    liq_j = g.phj[pairs_liq] == LIQUID
     n = g.n_owned
     csum = np.bincount(i, weights=c, minlength=n)[liq_rows]
     geo = np.bincount(i, weights=vol[j] * np.abs(F), minlength=n)[liq_rows]

@@ -6,18 +6,28 @@ import numpy as np
 from . import PairGeom
 
 
-def viscous_accel(g: PairGeom, v: np.ndarray, vol: np.ndarray, phase: np.ndarray,
-                  nu: float, moment: float, partners: tuple) -> np.ndarray:
-    """``sum_b m_b (mu_a + mu_b)/(rho_a rho_b) F_ab u_ab`` over neighbours b whose phase is in
-    ``partners``, i.e. ``nu`` times the ``F_ab`` Laplacian ``2 sum_b V_b u_ab F_ab`` (divided
-    by the lattice moment ``m``).
+def viscous_accel(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarray,
+                  moment: np.ndarray) -> np.ndarray:
+    """``sum_b m_b (mu_a + mu_b)/(rho_a rho_b) F_ab u_ab`` with a per-pair ``nu``, i.e. ``nu``
+    times the ``F_ab`` Laplacian ``2 sum_b V_b u_ab F_ab`` (divided by the lattice moment ``m``).
 
-    The liquid takes liquid neighbours only; a small ``nu`` damps its odd-even mode (DESIGN.md).
-    The gas, if given a ``nu``, takes gas and wall neighbours (walls at rest): the Laplacian of
-    the bubble's uniform compression (a linear velocity field) is zero, so this damps particle
-    noise without touching the Rayleigh–Plesset dynamics, which the paper's inviscid gas keeps
-    by having no dissipation at all.
+    ``nu_pair`` (see :func:`pair_viscosity`) is the liquid's ``nu`` between liquid particles,
+    the gas's between gas and gas or wall (walls at rest), and 0 across the interface. The
+    liquid's small ``nu`` damps its odd-even mode (DESIGN.md); the gas's damps lattice noise.
+    Both vanish on a linear velocity field, so neither touches the rigid slab nor the bubble's
+    uniform compression, and the Rayleigh–Plesset dynamics are those of the inviscid paper.
     """
-    sel = np.isin(phase[g.j], partners)
-    coef = np.where(sel, 2.0 * nu * vol[g.j] * g.F, 0.0)
-    return g.sum(coef[:, None] * (v[g.i] - v[g.j])) / moment
+    coef = 2.0 * nu_pair * vol[g.j] * g.F
+    return g.sum(coef[:, None] * (v[g.i] - v[g.j])) / np.reshape(moment, (-1, 1))
+
+
+def pair_viscosity(phi: np.ndarray, phj: np.ndarray, nu: dict) -> np.ndarray:
+    """Per-pair ``nu``: ``nu[code_a]`` where ``b`` is one of ``code_a``'s partners, else 0.
+
+    ``nu`` maps a phase code to ``(nu, partner codes)``.
+    """
+    out = np.zeros(len(phi))
+    for code, (value, partners) in nu.items():
+        if value > 0:
+            out[(phi == code) & np.isin(phj, partners)] = value
+    return out
