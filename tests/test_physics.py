@@ -81,3 +81,17 @@ def test_ppe_rows_give_linear_pressure_and_exact_force():
     A = sp.csr_matrix((vals, cols, indptr), shape=(nq, nq))
     sol = spsolve(A.tocsc(), rhs)
     assert np.allclose(sol, p[:nq], rtol=1e-10)   # full support: the penalty is zero
+
+
+def test_density_relaxation_targets_outflow_where_compressed():
+    from cisph_par.physics.ppe_rows import density_relaxation, liquid_number_density
+    x, nq, g, phase = block()
+    w0 = float(K.w(0.0, H))
+    s0 = liquid_number_density(g, w0)
+    g2 = make_geom(g.i, g.j, x * 0.99, K, H, nq, g.phi, g.phj)     # compressed by 1%
+    s1 = liquid_number_density(g2, w0)
+    target = density_relaxation(s1, s0, 2.0)
+    assert np.all(target[:nq] > 0)
+    # about (2 % density excess) / tau
+    assert np.allclose(target[:nq], (1 / 0.99 ** 2 - 1) / 2.0, rtol=0.1)
+    assert np.allclose(density_relaxation(s0, s0, 2.0), 0.0)

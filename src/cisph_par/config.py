@@ -114,6 +114,7 @@ class Solver:
     rtol: float = 1e-8
     atol: float = 1e-50
     max_it: int = 1000
+    relaxation_time: float = math.inf    # number-density relaxation of the liquid (off)
 
 
 @dataclass(frozen=True)
@@ -396,7 +397,8 @@ def _optional_sections(raw: dict, dim: int) -> dict:
     solver = _section(raw, "solver", Solver, {
         "ksp_type": (_str, "bcgs", None), "pc_type": (_str, "gamg", None),
         "rtol": (_float, 1e-8, _positive), "atol": (_float, 1e-50, _positive),
-        "max_it": (_int, 1000, _positive)}) or Solver()
+        "max_it": (_int, 1000, _positive),
+        "relaxation_time": (_float, math.inf, _positive)}) or Solver()
     st = _section(raw, "surface_tension", SurfaceTension, {
         "sigma": (_float, ..., _nonneg), "model": (_str, "csf", _one_of(("csf", "adami")))})
     out = _section(raw, "output", Output, {

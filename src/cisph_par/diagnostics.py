@@ -10,6 +10,7 @@ import math
 import numpy as np
 
 from . import GAS, LIQUID
+from .physics.ppe_rows import liquid_number_density
 
 
 def radius_from_area(model: str, area: float, domain) -> float:
@@ -37,7 +38,7 @@ def measure(sim, geom=None) -> dict:
     if geom is None:
         geom = sim._geom()
     liq_j = geom.phj == LIQUID
-    sig_l = sim.w0 + geom.sum(np.where(liq_j, geom.w, 0.0))
+    sig_l = liquid_number_density(geom, sim.w0)
     allv = parts.m[geom.j] / parts.rho[geom.j] * geom.w
     frac_l = geom.sum(np.where(liq_j, allv, 0.0)) / np.maximum(geom.sum(allv), 1e-300)
     local = np.array([np.sum(vol[gas]), np.sum(parts.p[:n][gas]), np.count_nonzero(gas),

@@ -29,7 +29,7 @@ from .parallel import build_halo, distribute, migrate
 from .physics import PairGeom, make_geom
 from .physics.gas import gas_density, isothermal_pressure
 from .physics.pressure import pressure_accel
-from .physics.ppe_rows import assemble_rows
+from .physics.ppe_rows import assemble_rows, density_relaxation, liquid_number_density
 from .physics.viscosity import pair_viscosity, viscous_accel
 from .physics.walls import wall_pressure
 from .rp import AmbientPressure
@@ -86,6 +86,10 @@ class Simulation:
         self.parts, self.dec = parts, dec
         for name, vec in (("ustar", True), ("row", False)):
             parts.add_field(name, np.float64 if vec else np.int64, vec)
+        self.tau = cfg.solver.relaxation_time
+        fresh = "sigma_ref" not in parts.f      # a restart brings each particle's own reference
+        if math.isfinite(self.tau):
+            parts.add_field("sigma_ref")
         self.t, self.step_no, self.pattern = 0.0, 0, 0
         self.t_stop = math.inf          # the runner sets the next output time
         # wall seconds per part of the step, for the step benchmark and summary.json
@@ -97,6 +101,9 @@ class Simulation:
         self.rebuild()
         if not self.comm.allreduce(bool(np.any(parts.p[:parts.n_owned]))):  # a fresh start
             self._initial_pressure()
+        if math.isfinite(self.tau) and fresh:
+            n = parts.n_owned
+            parts.f["sigma_ref"][:n] = liquid_number_density(self._geom(), self.w0)
 
     def _initial_pressure(self) -> None:
         """Gas and wall pressure from the initial density; the liquid starts at ``P_inf(0)``
@@ -205,7 +212,7 @@ class Simulation:
         t0 = time.perf_counter()
         indptr, cols, vals, rhs = assemble_rows(
             g, parts.f["row"], vol, ustar, parts.p, self.liq.rho, self.lc_liq["g_full"],
-            p_inf, dt, self.liq_rows, self.pairs_liq)
+            p_inf, dt, self.liq_rows, self.pairs_liq, self._target_div(g))
         x0 = parts.p[:n][liq]
         t1 = time.perf_counter()
         p, its = self.ppe.solve(self.row_start, self.n_rows, indptr, cols, vals, rhs, x0,
@@ -216,6 +223,14 @@ class Simulation:
         parts.p[:n][liq] = p
         self.halo.update(parts, ["p"])
         return its
+
+    def _target_div(self, g: PairGeom):
+        """The liquid rows' number-density relaxation (None when the scene has it off)."""
+        if not math.isfinite(self.tau):
+            return None
+        rows = self.liq_rows
+        sigma = liquid_number_density(g, self.w0)[rows]
+        return density_relaxation(sigma, self.parts.f["sigma_ref"][rows], self.tau)
 
     def step(self) -> StepInfo:
         """Advance one time step."""

@@ -25,8 +25,12 @@ from . import PairGeom
 
 def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
                   ustar: np.ndarray, p: np.ndarray, rho_l: float, g_full: float,
-                  p_inf: float, dt: float, liq_rows: np.ndarray, pairs_liq: np.ndarray):
+                  p_inf: float, dt: float, liq_rows: np.ndarray, pairs_liq: np.ndarray,
+                  target_div=None):
     """Return ``(indptr, cols, vals, rhs)`` for the owned liquid rows ``liq_rows``.
+
+    ``target_div`` (per liquid row, optional) is a divergence the new velocity should have
+    instead of 0: the number-density relaxation of :func:`density_relaxation`.
 
     ``pairs_liq`` selects the pairs whose ``i`` is an owned liquid particle (sorted by ``i``).
     Every liquid neighbour in the (skin-padded) list keeps its slot, with a zero value beyond
@@ -45,6 +49,8 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
                        minlength=n)[liq_rows]
     known = np.bincount(i, weights=np.where(liq_j, 0.0, c * p[j]), minlength=n)[liq_rows]
     # A p = b with A = -L:  -(csum + w) p_a + sum_liq c_ab p_b = -div/dt - sum_known c p_b - w P_inf
+    if target_div is not None:
+        div = div - target_div
     rhs = -div / dt - known - wpen * p_inf
     diag = -(csum + wpen)
     # CSR: per row, the diagonal first, then its liquid neighbours
@@ -63,3 +69,23 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     cols[offd] = row[j[liq_j]]
     vals[offd] = c[liq_j]
     return indptr, cols, vals, rhs
+
+
+def liquid_number_density(g: PairGeom, w0: float) -> np.ndarray:
+    """``sigma_a = W(0) + sum_{b liquid} W_ab`` for every owned particle (liquid neighbours only,
+    so it does not change when the gas next to the liquid compresses)."""
+    return w0 + g.sum(np.where(g.phj == LIQUID, g.w, 0.0))
+
+
+def density_relaxation(sigma: np.ndarray, sigma0: np.ndarray, tau: float) -> np.ndarray:
+    """Target divergence ``(sigma - sigma_0) / (sigma_0 tau)`` that pulls each liquid particle's
+    number density back to its initial value over the time ``tau``.
+
+    Why: the projection makes the velocity divergence-free but has no memory of positions, so
+    round-off and interface errors accumulate as a slow drift (the liquid row next to the gas
+    detached from the rest by up to two spacings in the second forcing period of the planar
+    bubble). Where the liquid is compressed (``sigma > sigma_0``) the target is an outflow.
+    Liquid-only sums make the reference valid at the gas interface and the free surface too,
+    for as long as their shape holds (the planar slab; a bubble that stays round).
+    """
+    return (sigma - sigma0) / (sigma0 * tau)
