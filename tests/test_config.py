@@ -173,3 +173,18 @@ def test_dumps_round_trip():
     text = config.dumps(r)
     again = config.from_dict(tomllib.loads(text))
     assert again == config.from_dict(r)
+
+
+@pytest.mark.parametrize("width", [1.0, 3.9, 7.8, 15.6])
+def test_staggered_rows_keep_every_particle_at_any_periodic_width(width):
+    r = raw()
+    config.apply_override(r, f"domain.upper=[{width}, 7.0]")
+    config.apply_override(r, f"region.0.shape.upper=[{width}, 2.5]")
+    config.apply_override(r, f"region.1.shape.upper=[{width}, 6.0]")
+    config.apply_override(r, f"wall.0.shape.upper=[{width}, 0.0]")
+    config.apply_override(r, "scene.dx=0.05")
+    init = scene.build(config.from_dict(r))
+    cols = round(width / 0.05)
+    assert np.count_nonzero(init.phase == GAS) == 50 * cols
+    gx = np.sort(init.x[init.phase == GAS][:, 0])
+    assert np.min(np.diff(np.unique(np.round(gx, 9)))) > 0.02      # no two on one spot

@@ -102,9 +102,12 @@ def _in_polygon(v: np.ndarray, x: np.ndarray) -> np.ndarray:
     return res
 
 
-def _fill(shape: Shape, dim: int, dx: float, kind: str, origin) -> np.ndarray:
+def _fill(shape: Shape, dim: int, dx: float, kind: str, origin, wrap) -> np.ndarray:
     lo, up = shape_bounds(shape, dim)
     pts = lattice(lo, up, dx, kind, origin)
+    # a staggered row's last point steps onto the periodic seam; wrap it before the inside
+    # test, or round-off drops it at some widths
+    wrap(pts)
     return pts[inside(shape, pts)]
 
 
@@ -112,13 +115,19 @@ def build(cfg: Config) -> InitialParticles:
     """Fill every region and wall; later regions cut out earlier ones."""
     dim, dx = cfg.scene.dim, cfg.scene.dx
     origin = np.asarray(cfg.domain.lower, float)
+    lo, L = origin, np.asarray(cfg.domain.upper) - origin
+    per = np.flatnonzero(cfg.domain.periodic)
+
+    def wrap(x: np.ndarray) -> None:
+        for d in per:
+            x[:, d] = lo[d] + np.mod(x[:, d] - lo[d], L[d])
     pieces: list = []   # (x, phase_code, rho, velocity function)
     for reg in cfg.regions:
-        pts = _fill(reg.shape, dim, dx, reg.lattice, origin)
+        pts = _fill(reg.shape, dim, dx, reg.lattice, origin, wrap)
         pieces = [(x[~inside(reg.shape, x)], *rest) for x, *rest in pieces]
         pieces.append((pts, PHASE_CODES[reg.phase], cfg.phases[reg.phase].rho, reg))
     for wall in cfg.walls:
-        pts = _fill(wall.shape, dim, dx, wall.lattice, origin)
+        pts = _fill(wall.shape, dim, dx, wall.lattice, origin, wrap)
         # walls take the density of the phase they bound; the gas if there is one
         rho_w = cfg.phases["gas"].rho if "gas" in cfg.phases else cfg.phases["liquid"].rho
         pieces.append((pts, WALL, rho_w, None))
@@ -132,9 +141,7 @@ def build(cfg: Config) -> InitialParticles:
         xs.append(x), vs.append(v), phs.append(np.full(len(x), code, np.int8))
         ms.append(np.full(len(x), rho * dx ** dim)), rhos.append(np.full(len(x), rho))
     x = np.concatenate(xs) if xs else np.zeros((0, dim))
-    lo, L = origin, np.asarray(cfg.domain.upper) - origin
-    for d in np.flatnonzero(cfg.domain.periodic):   # staggered rows may step over the seam
-        x[:, d] = lo[d] + np.mod(x[:, d] - lo[d], L[d])
+    wrap(x)
     if np.count_nonzero(np.concatenate(phs) != WALL) == 0:
         raise InputError("region: the scene's regions hold no particles (shapes smaller than dx?)")
     return InitialParticles(x=x, v=np.concatenate(vs), m=np.concatenate(ms),
