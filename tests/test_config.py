@@ -188,3 +188,10 @@ def test_staggered_rows_keep_every_particle_at_any_periodic_width(width):
     assert np.count_nonzero(init.phase == GAS) == 50 * cols
     gx = np.sort(init.x[init.phase == GAS][:, 0])
     assert np.min(np.diff(np.unique(np.round(gx, 9)))) > 0.02      # no two on one spot
+
+
+def test_absurd_spacing_is_an_input_error():
+    with pytest.raises(InputError, match=r"^scene\.dx: .* particles"):
+        config.load(PLANAR, ("scene.dx=1e-300",))
+    with pytest.raises(InputError, match=r"^scene\.dx: must be finite"):
+        config.load(PLANAR, ("scene.dx=inf",))

@@ -15,6 +15,7 @@ Faults are planted from outside: a ``python -c`` wrapper monkeypatches a functio
 :func:`cisph_par.cli.main` (as tests/test_abort.py does); the physics has no test hooks. The
 scene is the coarse planar bubble (dx = 0.2, 160 particles) run to t = 0.6.
 """
+import json
 import os
 import re
 import shlex
@@ -42,7 +43,7 @@ COMMON = ["--set", "scene.dx=0.2", "--set", "time.output_interval=0.05",
           "--set", "output.checkpoint_interval=0.2", "--set", "solver.rtol=1e-12", "--quiet"]
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
            OMPI_MCA_mpi_yield_when_idle="1", PYTHONPATH=str(ROOT / "src"))
-MPIRUN = ["mpirun", "--oversubscribe", "-n", "2"]
+MPIRUN = ["mpirun", "-q", "--oversubscribe", "-n", "2"]  # -q: no OpenMPI banner on exit != 0
 needs_mpirun = pytest.mark.skipif(shutil.which("mpirun") is None, reason="needs mpirun")
 
 
@@ -84,6 +85,11 @@ def assert_same_run(out, ref, rtol=1e-10, rtol_ke=1e-10) -> None:
     assert np.allclose(field_times(out), a["t"], rtol=0, atol=1e-12)
     assert (out / "fields.xdmf").read_text().count("<Time ") == len(a)
     assert not list(out.glob("*.tmp"))
+    # the errors in summary.json are over the whole series, not only the part after a restart
+    ea = json.loads((ref / "summary.json").read_text())["errors"]
+    eb = json.loads((out / "summary.json").read_text())["errors"]
+    assert eb["covered"] == ea["covered"] and eb["n"] == ea["n"] == len(a)
+    assert eb["e_P_2"] == pytest.approx(ea["e_P_2"], rel=1e-6)
 
 
 @pytest.fixture(scope="module")
@@ -92,6 +98,20 @@ def reference(tmp_path_factory):
     out = tmp_path_factory.mktemp("faults") / "reference"
     assert main(run_args(out)) == 0
     return out
+
+
+def test_summary_has_step_timers_output_time_and_ksp_mean(reference):
+    s = json.loads((reference / "summary.json").read_text())
+    tm = s["timing"]
+    assert set(tm) == {"neighbours", "ppe_assembly", "ppe_solve", "rest", "total"}
+    assert all(v >= 0 for v in tm.values()) and tm["total"] > 0
+    parts = tm["neighbours"] + tm["ppe_assembly"] + tm["ppe_solve"] + tm["rest"]
+    assert parts == pytest.approx(tm["total"], rel=1e-9)
+    assert 0 < s["output_time_s"] < s["wall_time_s"] and tm["total"] < s["wall_time_s"]
+    ser = series(reference / "series.csv")          # each row: mean KSP its since the last one
+    steps = np.diff(ser["step"])
+    assert s["ksp_its_mean"] == pytest.approx(np.sum(ser["ksp_its"][1:] * steps) / np.sum(steps))
+    assert s["steps_this_run"] == s["steps"] == ser["step"][-1]
 
 
 # ---------------------------------------------------------------------------------- signals
@@ -113,21 +133,30 @@ def _interrupt(out, cmd, send) -> tuple:
                             cwd=ROOT, env=ENV)
     csv = out / "series.csv"
     deadline = time.monotonic() + 90
-    while proc.poll() is None and time.monotonic() < deadline:
-        if csv.is_file() and csv.read_text().count("\n") >= 3:
-            send(proc)
-            break
-        time.sleep(0.01)
-    stdout, stderr = proc.communicate(timeout=90)
+    try:
+        while proc.poll() is None and time.monotonic() < deadline:
+            if csv.is_file() and csv.read_text().count("\n") >= 3:
+                send(proc)
+                break
+            time.sleep(0.01)
+        stdout, stderr = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:             # never leave a run behind on a failed test
+            proc.kill()
+            proc.communicate()
     return proc.returncode, stdout, stderr
 
 
 def _signal_one_rank(proc) -> None:
-    ranks = []
-    while not ranks:
-        ranks = [p for p in _children(proc.pid)
-                 if b"cisph_par" in Path(f"/proc/{p}/cmdline").read_bytes()]
-    os.kill(ranks[-1], signal.SIGTERM)   # one rank is enough: the stop flag is or-reduced
+    """SIGTERM to one rank process of ``mpirun`` (its children running cisph_par)."""
+    def cmdline(pid):
+        try:
+            return Path(f"/proc/{pid}/cmdline").read_bytes()
+        except OSError:
+            return b""
+    ranks = [p for p in _children(proc.pid) if b"cisph_par" in cmdline(p)]
+    assert len(ranks) == 2, ranks           # series rows exist: both ranks are running
+    os.kill(ranks[-1], signal.SIGTERM)      # one rank is enough: the stop flag is or-reduced
 
 
 def _check_stopped(rc, stdout, stderr, out) -> list:
@@ -179,31 +208,28 @@ def test_sigusr1_to_mpirun_stops_cleanly(tmp_path):
 
 
 # ---------------------------------------------------------------------------------- a NaN
+# planted in one liquid velocity at the end of a step, just before the step's own check
 PLANT_NAN = """
 import sys
 import numpy as np
 from cisph_par import LIQUID
-import cisph_par.integrator as integ
-AT_STEP = int(sys.argv[2])
-sims, real_init, real_acc = [], integ.Simulation.__init__, integ.liquid_pressure_accel
-def init(self, *a, **k):
-    sims.append(self)
-    real_init(self, *a, **k)
-def acc(*a, **k):
-    out, sim = real_acc(*a, **k), sims[-1]
-    if sim.step_no == AT_STEP:          # during step AT_STEP + 1
+from cisph_par.integrator import Simulation
+AT_STEP = int(sys.argv[1])
+real_check = Simulation._after_step
+def check(self):                        # the step's update is done, its check not yet
+    if self.step_no == AT_STEP:
         from mpi4py import MPI
-        parts, n = sim.parts, sim.parts.n_owned
+        parts, n = self.parts, self.parts.n_owned
         liq = np.flatnonzero(parts.phase[:n] == LIQUID)
-        top = sim.comm.allreduce(int(parts.gid[liq].max()) if len(liq) else -1, op=MPI.MAX)
+        top = self.comm.allreduce(int(parts.gid[liq].max()) if len(liq) else -1, op=MPI.MAX)
         mine = liq[parts.gid[liq] == top]
         if len(mine):
-            out[mine[0]] = np.nan
-            print(f"PLANTED gid {top} rank {sim.comm.rank}", flush=True)
-    return out
-integ.Simulation.__init__, integ.liquid_pressure_accel = init, acc
+            parts.v[mine[0], 1] = np.nan
+            print(f"PLANTED gid {top} rank {self.comm.rank}", flush=True)
+    return real_check(self)
+Simulation._after_step = check
 from cisph_par.cli import main
-sys.exit(main(sys.argv[3:]))
+sys.exit(main(sys.argv[2:]))
 """
 
 
@@ -221,7 +247,7 @@ def test_planted_nan_exits_3_naming_it_and_keeps_the_checkpoint(tmp_path):
                      r"non-finite velocity or pressure \(rank (\d), particle id (\d+), "
                      r"x = \[.*\]\)", err[0])
     assert m, err[0]
-    assert (int(m[1]), m[3], m[4]) == (at + 1, rank, gid)
+    assert (int(m[1]), m[3], m[4]) == (at, rank, gid)
     t_bad = float(m[2])
     meta = cio.checkpoint_meta(str(out / "checkpoint.h5"))
     assert 0.2 <= meta["t"] < t_bad and meta["step"] <= at
@@ -265,7 +291,8 @@ def rows(*a, **k):
     real_rows(*a, **k)
     if calls["write"] == 6:             # the output at t = 0.25, after the checkpoint at 0.2
         calls["rows"] += 1
-        if calls["rows"] == 2:
+        if calls["rows"] == 2:          # metadata on disk: a group with 2 of its 6 datasets
+            a[0].file.flush()
             os.kill(os.getpid(), signal.SIGKILL)
 fw.FieldWriter.write, fw.write_rows = write, rows
 from cisph_par.cli import main
@@ -286,39 +313,54 @@ def test_sigkill_during_checkpoint_write_keeps_the_previous_one(tmp_path, refere
 
 
 def test_sigkill_during_fields_write_then_restart(tmp_path, reference):
+    import h5py
     out = tmp_path / "run"
     p = run(wrapped(KILL_IN_FIELDS, *run_args(out)))
     assert p.returncode == -signal.SIGKILL, p.stderr
+    with h5py.File(out / "fields.h5", "r") as f:       # the torn output is there, incomplete
+        torn = [g for g in f.values() if isinstance(g, h5py.Group) and len(g) < 6]
+        assert len(torn) == 1 and torn[0].attrs["t"] == pytest.approx(0.25)
     ck = str(out / "checkpoint.h5")
     assert cio.checkpoint_meta(ck)["t"] == pytest.approx(0.2)
     assert main(run_args(out, "--restart", ck)) == 0
     assert_same_run(out, reference)
 
 
-# ---------------------------------------------------------------------------------- bad restarts
-def _bad_checkpoints(d: Path) -> dict:
-    """name -> checkpoint path: missing, corrupt, of another scene, of this scene at another dx."""
+# ---------------------------------------------------------------------------------- bad input
+def _bad_inputs(d: Path) -> dict:
+    """name -> extra arguments of a run that must fail as bad input: a missing, corrupt or
+    foreign checkpoint, or one with fields missing; a run directory that cannot be made."""
     d.mkdir(parents=True, exist_ok=True)
-    corrupt = d / "corrupt.h5"
-    corrupt.write_bytes(np.random.default_rng(5).bytes(5000))
-    raw = tomllib.loads((ROOT / SCENE).read_text())
+    (d / "corrupt.h5").write_bytes(np.random.default_rng(5).bytes(5000))
     parts = Particles(2, {"x": np.zeros((4, 2)), "v": np.zeros((4, 2)), "p": np.zeros(4),
                           "gid": np.arange(4, dtype=np.int64)})
-    other = dict(tomllib.loads((ROOT / "config/planar_rp_100.toml").read_text()))
-    cio.save_checkpoint(MPI.COMM_SELF, str(d / "other_scene.h5"), parts,
-                        {"t": 0.1, "step": 3, "scene": other["scene"]["name"],
-                         "scene_toml": dumps(other)})
-    raw["scene"]["dx"] = 0.1                        # the runs below use 0.2
-    cio.save_checkpoint(MPI.COMM_SELF, str(d / "other_dx.h5"), parts,
-                        {"t": 0.1, "step": 3, "scene": raw["scene"]["name"],
-                         "scene_toml": dumps(raw)})
-    return {"missing": d / "missing.h5", "corrupt": corrupt, "other_scene": d / "other_scene.h5",
-            "other_dx": d / "other_dx.h5"}
+
+    def save(name, raw):
+        for k in ("m", "rho", "phase") if name == "no_fields" else ():
+            del parts.f[k]
+        cio.save_checkpoint(MPI.COMM_SELF, str(d / f"{name}.h5"), parts,
+                            {"t": 0.1, "step": 3, "scene": raw["scene"]["name"],
+                             "scene_toml": dumps(raw)})
+
+    save("other_scene", tomllib.loads((ROOT / "config/planar_rp_100.toml").read_text()))
+    raw = tomllib.loads((ROOT / SCENE).read_text())
+    raw["scene"]["dx"] = 0.1                        # the runs here use 0.2
+    save("other_dx", raw)
+    raw["scene"]["dx"] = 0.2                        # this scene, but no m, rho, phase
+    save("no_fields", raw)
+    (d / "a_file").write_text("")
+    cases = {k: ["--restart", str(d / f"{k}.h5")]
+             for k in ("missing", "corrupt", "other_scene", "other_dx", "no_fields")}
+    cases["out_is_a_file"] = ["--out", str(d / "a_file")]   # argparse: the last --out wins
+    return cases
 
 
-EXPECT = {"missing": "no such file", "corrupt": "not a valid checkpoint",
+EXPECT = {"missing": "missing.h5: no such file", "corrupt": "corrupt.h5: not a valid checkpoint",
           "other_scene": "checkpoint of scene 'planar_rp_100', not of 'planar_rp_1000'",
-          "other_dx": "checkpoint of another scene: scene.dx is 0.1 there, 0.2 here"}
+          "other_dx": "checkpoint of another scene: scene.dx is 0.1 there, 0.2 here",
+          "no_fields": "no_fields.h5: not a valid checkpoint of this scene: no field(s) m, rho, "
+                       "phase",
+          "out_is_a_file": "a_file: cannot write the run directory"}
 
 
 def _run_dir_snapshot(out: Path) -> dict:
@@ -329,25 +371,25 @@ def test_bad_restart_serial_exit_2_one_line_nothing_touched(tmp_path, reference,
     out = tmp_path / "run"
     shutil.copytree(reference, out)
     before = _run_dir_snapshot(out)
-    for name, path in _bad_checkpoints(tmp_path / "bad").items():
-        assert main(run_args(out, "--restart", str(path))) == 2, name
+    for name, extra in _bad_inputs(tmp_path / "bad").items():
+        # t_end changed (a restart may change it): scene.toml would differ if it were rewritten
+        assert main(run_args(out, *extra, t_end=0.8)) == 2, name
         cap = capsys.readouterr()
         err = cap.err.strip().splitlines()
         assert len(err) == 1 and not cap.out, (name, cap)
-        assert err[0].startswith(f"cisph_par: error: {path}: ") and EXPECT[name] in err[0], err
+        assert err[0].startswith("cisph_par: error: ") and EXPECT[name] in err[0], err
     assert _run_dir_snapshot(out) == before
 
 
-BAD_RESTARTS = """
-import sys
+BAD_INPUTS = """
+import json, sys
 from mpi4py import MPI
 from cisph_par.cli import main
-out, common = sys.argv[1], sys.argv[2:]
-for arg in ("missing", "corrupt", "other_scene", "other_dx"):
-    rc = main(["run", "config/planar_rp_1000.toml", "--out", out, "--restart",
-               out + "/../bad/" + arg + ".h5"] + common)
+out, cases, common = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3:]
+for name, extra in cases.items():
+    rc = main(["run", "config/planar_rp_1000.toml", "--out", out] + common + extra)
     if MPI.COMM_WORLD.rank == 0:
-        print("RC", arg, rc, flush=True)
+        print("RC", name, rc, flush=True)
 """
 
 
@@ -356,12 +398,13 @@ def test_bad_restart_under_mpirun_exit_2_one_line_from_rank_0(tmp_path, referenc
     out = tmp_path / "run"
     shutil.copytree(reference, out)
     before = _run_dir_snapshot(out)
-    _bad_checkpoints(tmp_path / "bad")
-    p = run(wrapped(BAD_RESTARTS, out, "--set", f"time.t_end={T_END}", *COMMON, mpi=True))
-    assert p.returncode == 0, p.stderr
-    assert re.findall(r"RC (\w+) (\d+)", p.stdout) == [(k, "2") for k in EXPECT]
+    cases = _bad_inputs(tmp_path / "bad")
+    p = run(wrapped(BAD_INPUTS, out, json.dumps(cases), "--set", "time.t_end=0.8", *COMMON,
+                    mpi=True))
+    assert p.returncode == 0, p.stderr               # every case returned: no rank hung
+    assert re.findall(r"RC (\w+) (\d+)", p.stdout) == [(k, "2") for k in cases]
     err = p.stderr.strip().splitlines()
-    assert "Traceback" not in p.stderr and len(err) == len(EXPECT), p.stderr
-    for line, (name, what) in zip(err, EXPECT.items()):
-        assert line.startswith("cisph_par: error: ") and what in line, (name, line)
+    assert "Traceback" not in p.stderr and len(err) == len(cases), p.stderr
+    for line, name in zip(err, cases):
+        assert line.startswith("cisph_par: error: ") and EXPECT[name] in line, (name, line)
     assert _run_dir_snapshot(out) == before

@@ -93,10 +93,40 @@ def test_fields_rewrite_same_time_and_append_without_t_restart(tmp_path):
     assert (tmp_path / "fields.xdmf").read_text().count("<Time ") == 3
 
 
-def test_fields_append_to_corrupt_file_is_input_error(tmp_path):
-    (tmp_path / "fields.h5").write_bytes(b"not hdf5" * 100)
-    with pytest.raises(InputError, match="fields.h5"):
-        cio.FieldWriter(COMM, str(tmp_path), 2, ["p"], append=True)
+def test_fields_append_to_damaged_file_keeps_it_aside_and_starts_anew(tmp_path, capsys):
+    """A crash during an output must not block the restart: the damaged file is kept."""
+    junk = b"not hdf5" * 100
+    for k, aside in enumerate(["fields.h5.damaged", "fields.h5.damaged.1"]):
+        (tmp_path / "fields.h5").write_bytes(junk + bytes([k]))
+        w = cio.FieldWriter(COMM, str(tmp_path), 2, ["p"], append=True, t_restart=1.0)
+        assert w.times == []
+        w.write(1.0, 5, particles())
+        assert w.times == [1.0] and (tmp_path / aside).read_bytes() == junk + bytes([k])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "warning" in err[0] and aside in err[0], err
+
+
+def test_fields_append_drops_outputs_a_crash_left_incomplete(tmp_path):
+    import h5py
+
+    w = cio.FieldWriter(COMM, str(tmp_path), 2, ["p"])
+    w.write(0.0, 0, particles())
+    w.write(0.5, 10, particles())
+    with h5py.File(tmp_path / "fields.h5", "a") as f:  # what a SIGKILL mid-output can leave
+        torn = f.create_group("step_000020")
+        torn.attrs.update({"t": 1.0, "step": 20, "n": 50, "fields": json.dumps(["x", "p"])})
+        torn["x"] = np.zeros((50, 3))                   # p never written
+        f.create_group("step_000030")                   # not even its attributes
+        short = f.create_group("step_000040")
+        short.attrs.update({"t": 2.0, "step": 40, "n": 50, "fields": json.dumps(["x"])})
+        short["x"] = np.zeros((7, 3))                   # wrong row count
+    for t_restart in (None, 0.6):
+        w2 = cio.FieldWriter(COMM, str(tmp_path), 2, ["p"], append=True, t_restart=t_restart)
+        assert w2.times == [0.0, 0.5]
+        with h5py.File(tmp_path / "fields.h5", "r") as f:
+            assert sorted(k for k in f if k.startswith("step")) == ["step_000000", "step_000010"]
+    w2.write(1.0, 20, particles())
+    assert (tmp_path / "fields.xdmf").read_text().count("<Time ") == 3
 
 
 def test_checksum_independent_of_split():

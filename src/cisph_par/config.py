@@ -8,6 +8,7 @@ never evaluated: a value is either a TOML literal or, for ``--set``, parsed as a
 from __future__ import annotations
 
 import math
+import reprlib
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -173,7 +174,7 @@ class _Table:
         if check is not None:
             problem = check(value)
             if problem:
-                raise InputError(f"{name}: {problem}, got {self.data[key]!r}")
+                raise InputError(f"{name}: {problem}, got {_show(self.data[key])}")
         return value
 
     def done(self) -> None:
@@ -183,41 +184,52 @@ class _Table:
             raise InputError(f"{name}: unknown key")
 
 
+def _show(v: Any) -> str:
+    """A value for a message: bounded in length and depth (reprlib), so a huge or deeply
+    nested value cannot flood the line or recurse without end."""
+    return reprlib.repr(v)
+
+
 def _tname(v: Any) -> str:
     return {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
             list: "an array", dict: "a table"}.get(type(v), type(v).__name__)
 
 
-def _float(v: Any, name: str) -> float:
+def _float(v: Any, name: str, allow_inf: bool = False) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise InputError(f"{name}: must be a number, got {_tname(v)} {v!r}")
-    if not math.isfinite(v) and not (isinstance(v, float) and v == math.inf):
-        raise InputError(f"{name}: must be finite, got {v!r}")
+        raise InputError(f"{name}: must be a number, got {_tname(v)} {_show(v)}")
+    if not math.isfinite(v) and not (allow_inf and v == math.inf):
+        raise InputError(f"{name}: must be finite, got {_show(v)}")
     return float(v)
+
+
+def _float_or_inf(v: Any, name: str) -> float:
+    """A number where ``inf`` means "none" (a period of a constant, no time-step cap)."""
+    return _float(v, name, allow_inf=True)
 
 
 def _int(v: Any, name: str) -> int:
     if isinstance(v, bool) or not isinstance(v, int):
-        raise InputError(f"{name}: must be an integer, got {_tname(v)} {v!r}")
+        raise InputError(f"{name}: must be an integer, got {_tname(v)} {_show(v)}")
     return v
 
 
 def _str(v: Any, name: str) -> str:
     if not isinstance(v, str):
-        raise InputError(f"{name}: must be a string, got {_tname(v)} {v!r}")
+        raise InputError(f"{name}: must be a string, got {_tname(v)} {_show(v)}")
     return v
 
 
 def _bool(v: Any, name: str) -> bool:
     if not isinstance(v, bool):
-        raise InputError(f"{name}: must be true or false, got {_tname(v)} {v!r}")
+        raise InputError(f"{name}: must be true or false, got {_tname(v)} {_show(v)}")
     return v
 
 
 def _vec(n: int, item=_float):
     def kind(v: Any, name: str) -> tuple:
         if not isinstance(v, list) or len(v) != n:
-            raise InputError(f"{name}: must be an array of {n} values, got {v!r}")
+            raise InputError(f"{name}: must be an array of {n} values, got {_show(v)}")
         return tuple(item(x, f"{name}[{k}]") for k, x in enumerate(v))
     return kind
 
@@ -251,6 +263,11 @@ def _shape(data: Any, path: str, dim: int, base: Path) -> Shape:
             p = (base / fname) if not Path(fname).is_absolute() else Path(fname)
             if not p.is_file():
                 raise InputError(f"{path}.file: mesh file '{fname}' does not exist")
+            from .scene import polygon_vertices
+            try:
+                polygon_vertices(str(p))
+            except InputError as exc:
+                raise InputError(f"{path}.file: {exc}") from None
             vals[key] = str(p)
         else:
             vals[key] = t.take(key, _float, check=_positive)
@@ -294,6 +311,21 @@ def _scene(raw: dict, base: Path) -> tuple:
     if any(lo >= up for lo, up in zip(lower, upper)):
         raise InputError("domain: lower must be below upper in every direction")
     return scene, Domain(lower, upper, periodic)
+
+
+MAX_PARTICLES = 1e8
+
+
+def _check_size(scene: SceneSec, regions: tuple, walls: tuple) -> None:
+    """Refuse a spacing that would make more particles than any machine holds (bounding boxes
+    over-estimate, which is fine for a bound)."""
+    total = 0.0
+    for item in regions + walls:
+        lo, up = shape_bounds(item.shape, scene.dim)
+        total += math.prod((u - l) / scene.dx + 1 for l, u in zip(lo, up))
+    if not total <= MAX_PARTICLES:
+        raise InputError(f"scene.dx: {scene.dx:g} would make about {total:.3g} particles "
+                         f"(at most {MAX_PARTICLES:.0e})")
 
 
 def _missing(key: str):
@@ -372,19 +404,19 @@ def _section(raw: dict, key: str, cls, spec: dict, required: bool = False):
 def _window(v: Any, name: str) -> tuple:
     w = _vec(2)(v, name)
     if not w[0] < w[1]:
-        raise InputError(f"{name}: must be [t0, t1] with t0 < t1, got {v!r}")
+        raise InputError(f"{name}: must be [t0, t1] with t0 < t1, got {_show(v)}")
     return w
 
 
 def _optional_sections(raw: dict, dim: int) -> dict:
     amb = _section(raw, "ambient", Ambient, {
         "p0": (_float, ..., None), "amplitude": (_float, 0.0, None),
-        "period": (_float, math.inf, _positive)}, required=True)
+        "period": (_float_or_inf, math.inf, _positive)}, required=True)
     if amb.amplitude != 0.0 and not math.isfinite(amb.period):
         raise InputError("ambient.period: required when ambient.amplitude is not 0")
     time = _section(raw, "time", TimeSec, {
         "t_end": (_float, ..., _positive), "cfl": (_float, 0.25, _positive),
-        "output_interval": (_float, 1.0, _positive), "dt_max": (_float, math.inf, _positive),
+        "output_interval": (_float, 1.0, _positive), "dt_max": (_float_or_inf, math.inf, _positive),
         "dt_min": (_float, 1e-9, _positive)}, required=True)
     ref = _section(raw, "reference", Reference, {
         "model": (_str, "none", _one_of(REFERENCE_MODELS)), "R0": (_float, None, _positive),
@@ -398,7 +430,7 @@ def _optional_sections(raw: dict, dim: int) -> dict:
         "ksp_type": (_str, "bcgs", None), "pc_type": (_str, "gamg", None),
         "rtol": (_float, 1e-8, _positive), "atol": (_float, 1e-50, _positive),
         "max_it": (_int, 1000, _positive),
-        "relaxation_time": (_float, math.inf, _positive)}) or Solver()
+        "relaxation_time": (_float_or_inf, math.inf, _positive)}) or Solver()
     st = _section(raw, "surface_tension", SurfaceTension, {
         "sigma": (_float, ..., _nonneg), "model": (_str, "csf", _one_of(("csf", "adami")))})
     out = _section(raw, "output", Output, {
@@ -412,7 +444,7 @@ def _optional_sections(raw: dict, dim: int) -> dict:
 
 
 def _bad_list(name: str, v: Any):
-    raise InputError(f"{name}: must be an array of strings, got {v!r}")
+    raise InputError(f"{name}: must be an array of strings, got {_show(v)}")
 
 
 TOP_KEYS = ("scene", "domain", "region", "wall", "phase", "ambient", "time", "reference",
@@ -430,6 +462,7 @@ def from_dict(raw: dict, source: str = "<memory>", base: Path = Path(".")) -> Co
     if not regions:
         raise InputError("region: the scene has no regions, so no particles")
     walls = _walls(raw, scene.dim, base)
+    _check_size(scene, regions, walls)
     used = {r.phase for r in regions}
     for name in used:
         if name not in phases:
@@ -446,6 +479,8 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:
+        raise InputError(f"--set: value nested too deeply ({_show(text)})") from None
 
 
 def apply_override(raw: dict, assignment: str) -> None:
@@ -460,7 +495,7 @@ def apply_override(raw: dict, assignment: str) -> None:
     for k, part in enumerate(parts[:-1]):
         name = ".".join(parts[:k + 1])
         if isinstance(node, list):
-            if not part.isdigit() or int(part) >= len(node):
+            if not part.isdecimal() or int(part) >= len(node):
                 raise InputError(f"--set {key}: '{name}' is not an index of the array")
             node = node[int(part)]
         elif isinstance(node, dict):
@@ -469,7 +504,7 @@ def apply_override(raw: dict, assignment: str) -> None:
             raise InputError(f"--set {key}: '{'.'.join(parts[:k])}' is not a table")
     last = parts[-1]
     if isinstance(node, list):
-        if not last.isdigit() or int(last) >= len(node):
+        if not last.isdecimal() or int(last) >= len(node):
             raise InputError(f"--set {key}: '{last}' is not an index of the array")
         node[int(last)] = parse_value(text.strip())
     elif isinstance(node, dict):
@@ -489,6 +524,8 @@ def load(path: str | Path, overrides: tuple = ()) -> Config:
         raise InputError(f"{path}: not valid TOML ({str(exc).splitlines()[0]})") from None
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a text file") from None
+    except RecursionError:
+        raise InputError(f"{path}: a value is nested too deeply") from None
     for a in overrides:
         apply_override(raw, a)
     return from_dict(raw, source=str(p), base=p.parent)

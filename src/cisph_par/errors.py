@@ -8,9 +8,16 @@ class CisphError(Exception):
 
 
 class InputError(CisphError):
-    """Bad input: an unknown key, a wrong type, a missing file. Exit status 2."""
+    """Bad input: an unknown key, a wrong type, a missing file. Exit status 2.
+
+    The message is kept to one line whatever the input held (a TOML key may contain a line
+    break): line breaks are shown escaped.
+    """
 
     exit_code = 2
+
+    def __init__(self, message: str):
+        super().__init__(str(message).replace("\r", "\\r").replace("\n", "\\n"))
 
 
 class UnstableRun(CisphError):

@@ -7,10 +7,11 @@ output time and the mean KSP iterations). Only rank 0 prints.
 
 SIGTERM, SIGINT and SIGUSR1 stop the run cleanly at the end of the current step: checkpoint,
 files closed, exit 0 and a line saying how to resume. Under ``mpirun`` signal the rank
-processes (one is enough) or send SIGUSR1 to ``mpirun``: OpenMPI forwards SIGUSR1 as it is,
-but turns a SIGTERM to ``mpirun`` into SIGTERM-then-SIGKILL (after ``odls_base_sigkill_timeout``,
-1 s) and exits 1 itself. A restart checks the checkpoint before anything in the run directory
-is touched, and refuses (exit 2) a checkpoint of another scene.
+processes (one is enough: the flag is or-reduced) or send SIGUSR1 to ``mpirun``, which OpenMPI
+forwards as it is. A SIGTERM to OpenMPI's ``mpirun`` reaches the ranks too, but ``mpirun`` then
+exits 1 whatever they do and may SIGKILL a rank still writing (``odls_base_sigkill_timeout``,
+1 s); the previous checkpoint survives that. A restart checks the checkpoint in full before
+anything in the run directory is touched, and refuses (exit 2) one of another scene.
 """
 from __future__ import annotations
 
@@ -58,15 +59,19 @@ class _Stop:
 
 
 def _prepare_dir(cfg: Config, out: Path, comm, restart: bool) -> None:
+    """Rank 0 makes the run directory and writes ``scene.toml``; every rank gets the verdict."""
+    err = None
     if comm.rank == 0:
         try:
             out.mkdir(parents=True, exist_ok=True)
+            tmp = out / "scene.toml.tmp"
+            tmp.write_text(dumps(cfg.raw))
+            os.replace(tmp, out / "scene.toml")
         except OSError as exc:
-            raise InputError(f"--out {out}: cannot create the run directory ({exc.strerror})")
-        tmp = out / "scene.toml.tmp"
-        tmp.write_text(dumps(cfg.raw))
-        os.replace(tmp, out / "scene.toml")
-    comm.barrier()
+            err = f"--out {out}: cannot write the run directory ({exc.strerror or exc})"
+    err = comm.bcast(err)
+    if err:
+        raise InputError(err)
 
 
 class Loop:
@@ -105,9 +110,9 @@ class Loop:
         self.its_n += 1
 
     def output(self, dt: float) -> None:
-        t0 = time.perf_counter()
         sim = self.sim
         d = measure(sim)
+        t0 = time.perf_counter()            # output time: series row + fields, not diagnostics
         if self.liq_vol0 is None:
             self.liq_vol0 = d["liquid_volume"]
         row = {"t": sim.t, "R": d["R"], "P_B": d["P_B"], "P_inf": sim.p_inf.scalar(sim.t),
@@ -224,6 +229,8 @@ def _restart_meta(cfg: Config, path: str, comm) -> dict:
         try:
             meta = checkpoint_meta(path)
             _check_same_scene(cfg, meta, path)
+            if not (isinstance(meta.get("t"), (int, float)) and isinstance(meta.get("step"), int)):
+                raise InputError(f"{path}: not a valid checkpoint: its meta has no time or step")
             verdict = (meta, None)
         except InputError as exc:
             verdict = (None, str(exc))
@@ -231,6 +238,9 @@ def _restart_meta(cfg: Config, path: str, comm) -> dict:
     if err:
         raise InputError(err)
     return meta
+
+
+RESTART_FIELDS = ("x", "v", "m", "rho", "p", "phase", "gid")   # what a step reads
 
 
 def _restart(cfg: Config, path: str, comm, petsc_args: list):
@@ -241,6 +251,11 @@ def _restart(cfg: Config, path: str, comm, petsc_args: list):
     from .particles import Particles
     fields, meta = load_checkpoint(comm, path)
     _check_same_scene(cfg, meta, path)     # the same on every rank: meta is rank 0's
+    missing = [k for k in RESTART_FIELDS if k not in fields]   # names: the same on all ranks
+    if missing or fields["x"].shape[1:] != (cfg.scene.dim,):
+        raise InputError(f"{path}: not a valid checkpoint of this scene: "
+                         + (f"no field(s) {', '.join(missing)}" if missing
+                            else f"positions of shape {fields['x'].shape[1:]}"))
     x_all = np.concatenate(comm.allgather(fields["x"]))
     dec = Decomposition.from_points(x_all, comm.size, cfg.domain.lower, cfg.domain.upper,
                                     cfg.domain.periodic)
@@ -322,11 +337,13 @@ def run(cfg: Config, args, petsc_args: list, comm) -> int:
     """Run a scene to ``time.t_end``; returns the exit status."""
     from .integrator import Simulation
     out = Path(args.out or f"runs/{cfg.scene.name}")
-    if args.restart:                # check the checkpoint before anything in ``out`` changes
+    if args.restart:    # the checkpoint is checked in full before anything in ``out`` changes
         _restart_meta(cfg, args.restart, comm)
-    _prepare_dir(cfg, out, comm, bool(args.restart))
-    sim, meta = (_restart(cfg, args.restart, comm, petsc_args) if args.restart
-                 else (Simulation(cfg, comm, petsc_args), {}))
+        sim, meta = _restart(cfg, args.restart, comm, petsc_args)
+        _prepare_dir(cfg, out, comm, True)
+    else:
+        _prepare_dir(cfg, out, comm, False)
+        sim, meta = Simulation(cfg, comm, petsc_args), {}
     stop = _Stop()          # after PETSc and MPI are up, so no library replaces the handlers
     loop = None
     try:
@@ -363,6 +380,7 @@ def _loop(loop: Loop, sim, cfg: Config, args, petsc_args: list, out: Path, comm,
         if comm.allreduce(stop.flag, op=_lor()):
             _checkpoint(loop)
             loop.close()
+            args.stopped = True     # exit 0 as the contract says; a caller (sweep) can tell
             if comm.rank == 0:
                 print(f"stopped by signal at t = {sim.t:.6g} (step {sim.step_no}); checkpoint "
                       f"written. Resume with: "

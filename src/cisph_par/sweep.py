@@ -81,6 +81,10 @@ def cmd_sweep(cfg: config.Config, args, petsc_args: list, comm) -> int:
             if comm.rank == 0:
                 print(f"sweep: dx = {dx:g}, rtol = {rtol:.0e} -> {run_dir}", flush=True)
             run(sub, ns, petsc_args, comm)
+            if getattr(ns, "stopped", False):     # a signal stopped it: no summary to read
+                if comm.rank == 0:
+                    print(f"sweep: stopped during dx = {dx:g}; finished runs are in {out}")
+                return 0
             s = json.loads((run_dir / "summary.json").read_text()) if comm.rank == 0 else {}
             e = s.get("errors") or {}
             rows.append({"dx": dx, "rtol": rtol, "particles": s.get("particles"),
