@@ -195,3 +195,9 @@ def test_absurd_spacing_is_an_input_error():
         config.load(PLANAR, ("scene.dx=1e-300",))
     with pytest.raises(InputError, match=r"^scene\.dx: must be finite"):
         config.load(PLANAR, ("scene.dx=inf",))
+
+
+def test_spacing_must_divide_the_periodic_length():
+    with pytest.raises(InputError, match=r"^scene\.dx: 0\.07 does not divide the periodic length 1"):
+        config.load(PLANAR, ("scene.dx=0.07",))
+    config.load(PLANAR, (f"scene.dx={1 / 14!r}",))

@@ -463,6 +463,12 @@ def from_dict(raw: dict, source: str = "<memory>", base: Path = Path(".")) -> Co
         raise InputError("region: the scene has no regions, so no particles")
     walls = _walls(raw, scene.dim, base)
     _check_size(scene, regions, walls)
+    for d in [k for k, per in enumerate(domain.periodic) if per]:
+        cells = (domain.upper[d] - domain.lower[d]) / scene.dx
+        if abs(cells - round(cells)) > 1e-6 * max(cells, 1.0):
+            raise InputError(f"scene.dx: {scene.dx:g} does not divide the periodic length "
+                             f"{domain.upper[d] - domain.lower[d]:g} of axis {d} ({cells:.4g} "
+                             f"spacings): the lattice would leave a gap at the seam")
     used = {r.phase for r in regions}
     for name in used:
         if name not in phases:
