@@ -432,7 +432,7 @@ def _optional_sections(raw: dict, dim: int) -> dict:
         "max_it": (_int, 1000, _positive),
         "relaxation_time": (_float_or_inf, math.inf, _positive)}) or Solver()
     st = _section(raw, "surface_tension", SurfaceTension, {
-        "sigma": (_float, ..., _nonneg), "model": (_str, "csf", _one_of(("csf", "adami")))})
+        "sigma": (_float, ..., _nonneg), "model": (_str, "csf", _one_of(("csf", "adami", "jump")))})
     out = _section(raw, "output", Output, {
         "fields": (lambda v, n: tuple(_str(x, f"{n}[{k}]") for k, x in enumerate(
             v if isinstance(v, list) else _bad_list(n, v))), Output.fields, None),

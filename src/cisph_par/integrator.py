@@ -29,6 +29,7 @@ from .parallel import build_halo, distribute, migrate
 from .physics import PairGeom, make_geom
 from .physics.gas import gas_density, isothermal_pressure
 from .physics.pressure import pressure_accel
+from .physics.surface_tension import adami_accel, capillary_dt, csf_accel
 from .physics.ppe_rows import assemble_rows, density_relaxation, liquid_number_density
 from .physics.viscosity import pair_viscosity, viscous_accel
 from .physics.walls import wall_pressure
@@ -81,11 +82,17 @@ class Simulation:
         self.w0 = float(self.kernel.w(0.0, self.h))
         self.gravity = np.asarray(cfg.physics.gravity) if cfg.physics.gravity else None
         self.cfg_nu = [ph.nu for ph in cfg.phases.values()]   # no viscosity: no viscous pass
+        st = cfg.surface_tension
+        self.st = st if st is not None and st.sigma > 0 and self.liq and self.gas else None
+        self.jump = None                # sigma kappa per particle, for the ``jump`` model
         if parts is None:
             parts, dec = distribute(build(cfg), comm, cfg)
         self.parts, self.dec = parts, dec
         for name, vec in (("ustar", True), ("row", False)):
             parts.add_field(name, np.float64 if vec else np.int64, vec)
+        if self.st is not None:          # scratch fields the surface-tension passes exchange
+            parts.add_field("st_vec", np.float64, True)
+            parts.add_field("st_scal", np.float64, False)
         self.tau = cfg.solver.relaxation_time
         fresh = "sigma_ref" not in parts.f      # a restart brings each particle's own reference
         if math.isfinite(self.tau):
@@ -170,6 +177,8 @@ class Simulation:
             lim["viscous"] = 0.125 * h * h / nu
         if self.gravity is not None and np.any(self.gravity):
             lim["body force"] = cfl * math.sqrt(h / float(np.linalg.norm(self.gravity)))
+        if self.st is not None:
+            lim["capillary"] = capillary_dt(h, self.st.sigma, self.liq.rho, self.gas.rho)
         name = min(lim, key=lim.get)
         # land exactly on the next output (or end) time, unless that leaves a sliver
         gap = self.t_stop - self.t
@@ -210,8 +219,11 @@ class Simulation:
         self.halo.update(parts, ["ustar"])
         p_inf = self.p_inf.scalar(self.t + dt)
         t0 = time.perf_counter()
+        # the liquid sees the gas's pressure less the capillary jump (``jump`` model)
+        p_known = parts.p if self.jump is None else parts.p - np.where(
+            parts.phase == GAS, self.jump, 0.0)
         indptr, cols, vals, rhs = assemble_rows(
-            g, parts.f["row"], vol, ustar, parts.p, self.liq.rho, self.lc_liq["g_full"],
+            g, parts.f["row"], vol, ustar, p_known, self.liq.rho, self.lc_liq["g_full"],
             p_inf, dt, self.liq_rows, self.pairs_liq, self._target_div(g))
         x0 = parts.p[:n][liq]
         t1 = time.perf_counter()
@@ -223,6 +235,28 @@ class Simulation:
         parts.p[:n][liq] = p
         self.halo.update(parts, ["p"])
         return its
+
+    def _exchange(self, owned: np.ndarray) -> np.ndarray:
+        """Owned-row values -> owned + ghost rows, through the halo (surface-tension passes)."""
+        name = "st_vec" if owned.ndim == 2 else "st_scal"
+        arr = self.parts.f[name]
+        arr[: self.parts.n_owned] = owned
+        self.halo.update(self.parts, [name])
+        return arr.copy()
+
+    def _surface_tension(self, g: PairGeom, vol: np.ndarray) -> np.ndarray:
+        """Surface-tension acceleration of every owned particle (walls 0): the scene's model,
+        ``csf`` (the paper's, Morris 2000) or ``adami`` (Adami, Hu & Adams 2010) as a body
+        force; ``jump`` as the Young–Laplace jump ``p_gas - p_liquid = sigma kappa`` in the
+        values each phase sees of the other (``self.jump``), and no body force."""
+        model = adami_accel if self.st.model == "adami" else csf_accel
+        acc, _, kappa = model(g, self.parts.phase, vol, self.parts.rho, self.st.sigma, self.h,
+                              self.lc_liq["moment"], exchange=self._exchange, w0=self.w0,
+                              return_parts=True)
+        if self.st.model != "jump":
+            return acc
+        self.jump = self._exchange(self.st.sigma * kappa)
+        return np.zeros_like(acc)
 
     def _target_div(self, g: PairGeom):
         """The liquid rows' number-density relaxation (None when the scene has it off)."""
@@ -252,9 +286,11 @@ class Simulation:
             acc += viscous_accel(g, parts.v, vol, self.nu_pair, self.moment)
         if self.gravity is not None:
             acc += self.gravity
+        if self.st is not None:
+            acc += self._surface_tension(g, vol)
         its = self._liquid(g, dt, vol, acc) if self.liq is not None else 0
         a = pressure_accel(g, parts.p, parts.rho, vol, self.p_inf.scalar(self.t + dt),
-                           self.moment)
+                           self.moment, self.jump)
         gas = ph[:n] == GAS
         parts.v[:n][gas] += dt * (a[gas] + acc[gas])
         liq = ph[:n] == LIQUID

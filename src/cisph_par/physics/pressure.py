@@ -8,7 +8,7 @@ from . import PairGeom
 
 
 def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
-                   p_inf: float, moment: np.ndarray) -> np.ndarray:
+                   p_inf: float, moment: np.ndarray, jump=None) -> np.ndarray:
     """Pressure acceleration of every owned particle (walls get 0), divided by the lattice
     moment ``m`` of its phase's lattice so that a uniform gradient gives the exact force
     (DESIGN.md: the force per over-pressure otherwise tends to ``m`` at first order).
@@ -22,8 +22,16 @@ def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
     missing neighbours at ``P_inf``; a full lattice has ``sum_b V_b grad_a W_ab = 0``, so the
     ``p_a`` terms cancel and this difference form is what is left. It needs no free-surface
     detection and is exact (times ``m``) for a linear pressure.
+
+    ``jump`` (optional, ``sigma kappa`` per particle): the Young–Laplace jump in the values each
+    phase sees of the other, for the ``jump`` surface-tension model.
     """
     n = g.n_owned
     pj = p[g.j]
+    if jump is not None:
+        # Young-Laplace across the interface: the liquid sees gas values less sigma kappa, the
+        # gas sees liquid values plus sigma kappa (``jump`` holds sigma kappa on every row)
+        pj = pj - np.where((g.phi == LIQUID) & (g.phj == GAS), jump[g.j], 0.0) \
+            + np.where((g.phi == GAS) & (g.phj == LIQUID), jump[g.j], 0.0)
     coef = np.where(g.phi == GAS, p[g.i] + pj, np.where(g.phi == LIQUID, pj - p_inf, 0.0))
     return -g.sum((vol[g.j] * coef)[:, None] * g.gradw) / (rho[:n] * moment)[:, None]
