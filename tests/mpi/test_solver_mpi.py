@@ -39,3 +39,24 @@ def test_series_and_particles_match_one_rank():
     assert np.max(rel) < 1e-8, np.max(rel, axis=0)
     assert np.max(np.abs(xn - x1)) < 1e-9
     assert np.max(np.abs(pn - p1)) / np.max(np.abs(p1)) < 1e-8
+
+
+def test_surface_tension_step_matches_one_rank():
+    """The jump model's curvature passes exchange halos: same particles on N ranks as on 1."""
+    def final(comm):
+        cfg = config.load(ROOT / "config" / "laplace_static.toml",
+                          ("scene.dx=0.1", "solver.rtol=1e-12"))
+        sim = Simulation(cfg, comm, [])
+        for _ in range(30):
+            sim.step()
+        n = sim.parts.n_owned
+        gid = np.concatenate(comm.allgather(sim.parts.gid[:n]))
+        x = np.concatenate(comm.allgather(sim.parts.x[:n]))
+        p = np.concatenate(comm.allgather(sim.parts.p[:n]))
+        o = np.argsort(gid)
+        return gid[o], x[o], p[o]
+    g1, x1, p1 = final(MPI.COMM_SELF)
+    gn, xn, pn = final(COMM)
+    assert np.array_equal(g1, gn)
+    assert np.max(np.abs(xn - x1)) < 1e-9
+    assert np.max(np.abs(pn - p1)) / np.max(np.abs(p1)) < 1e-8
