@@ -103,6 +103,7 @@ class LiquidBoundary:
     theta: np.ndarray
     w_pen: np.ndarray
     k_vec: np.ndarray
+    corrected: np.ndarray = None   # owned rows whose eq. 6 gradient is corrected (gas in reach)
 
 
 # Shepard fractions between which the free-surface ghost term is blended in. Why a gate: the
@@ -165,7 +166,12 @@ def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_fu
     geo = np.maximum(g_full - q.sum(vj * np.abs(q.F)), 0.0)
     w_pen = ramp * M / d_fs + (1.0 - ramp) * geo
     k_vec = (ramp * (M - Q / d_fs))[:, None] * n_fs
-    return LiquidBoundary(th, w_pen, k_vec)
+    # rows with gas in reach and no free surface: their support is full but part of it is the
+    # gas's lattice (see pressure.corrected_gradient)
+    near_gas = np.zeros(n, bool)
+    near_gas[q.i[gas_j]] = True
+    corrected = near_gas & (total / sigma0 >= GATE[1])
+    return LiquidBoundary(th, w_pen, k_vec, corrected)
 
 
 def interface_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, dx: float,

@@ -30,7 +30,8 @@ def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
     ``ghost`` (optional, :class:`~.boundary.LiquidBoundary`): ghost-fluid values for the liquid.
     A gas neighbour ``b`` enters as ``p_a + (p_b - p_a)/theta_ab`` (the liquid's own field
     extrapolated through the interface value), and the free-surface rows add
-    ``(p_a - P_inf) k_a``, the ghost neighbours beyond the surface.
+    ``(p_a - P_inf) k_a``, the ghost neighbours beyond the surface. The rows next to the gas
+    (``ghost.corrected``) take :func:`corrected_gradient` instead.
 
     ``p_seen`` (optional, owned + ghost rows): the gas pressures the liquid sees
     (:func:`~.boundary.interface_gas_pressure`), used for the liquid's gas neighbours.
@@ -52,4 +53,40 @@ def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
     s = g.sum((vol[g.j] * coef)[:, None] * g.gradw)
     if ghost is not None:
         s += (p[:n] - p_inf)[:, None] * ghost.k_vec      # zero off the liquid rows
-    return -s / (rho[:n] * moment)[:, None]
+    out = -s / (rho[:n] * moment)[:, None]
+    if ghost is not None and ghost.corrected is not None and ghost.corrected.any():
+        rows = ghost.corrected
+        out[rows] = -corrected_gradient(g, p, pj, vol, rows)[rows] / rho[:n][rows][:, None]
+    return out
+
+
+def corrected_gradient(g: PairGeom, p: np.ndarray, pj: np.ndarray, vol: np.ndarray,
+                       rows: np.ndarray) -> np.ndarray:
+    """The eq. 6 gradient with the Bonet–Lok correction, on the owned ``rows`` (0 elsewhere)::
+
+        grad p_a = M_a^{-1} sum_b V_b (p_b - p_a) grad_a W_ab,
+        M_a = -sum_b V_b r_ab (x) grad_a W_ab,
+
+    ``p_b`` the values ``a`` sees (``pj`` per pair: ghost-extrapolated for gas neighbours).
+    Exact for a linear field on any neighbour set. Why: a liquid row next to the gas has a full
+    support, but the gas half of it is the gas's lattice, which the gas's compression changes;
+    the plain sum divided by the liquid lattice's moment ``m`` then gave the slab a force per
+    over-pressure of 1.008 at R = 2.33 and 0.991 at R = 2.72 (planar 1000:1, the same at dx 0.1
+    and 0.05: a dx-independent error of the stiffness), against 1.000 +- 0.0015 with ``M_a``.
+    Only rows without a free surface in reach use it: there the missing neighbours carry
+    ``P_inf``, which a one-sided corrected sum would ignore."""
+    from ..operators import _inv_small
+    n, dim = g.n_owned, g.rij.shape[1]
+    sel = rows[g.i]
+    i = g.i[sel]
+    vg = vol[g.j[sel]][:, None] * g.gradw[sel]
+    dp = pj[sel] - p[i]
+    D = np.stack([np.bincount(i, weights=dp * vg[:, k], minlength=n) for k in range(dim)], 1)
+    M = np.empty((n, dim, dim))
+    for k in range(dim):
+        for m in range(k, dim):
+            M[:, k, m] = M[:, m, k] = -np.bincount(i, weights=g.rij[sel, k] * vg[:, m],
+                                                   minlength=n)
+    out = np.zeros((n, dim))
+    out[rows] = np.einsum("akl,al->ak", _inv_small(M[rows]), D[rows])
+    return out
