@@ -23,11 +23,13 @@ TAB = boundary_tables(K, H, DX, 2)
 Y_I, Y_S = 1.0, 2.0            # gas below y = 1, liquid up to the free surface at y = 2
 
 
-def slab(gas_kind="square"):
+def slab(gas_kind="square", squeeze=1.0):
     """Liquid rows in [Y_I, Y_S] over a gas block, periodic in x with width 1 (images carry their
-    original's index in ``orig``, as ghosts carry their owner's PPE row)."""
+    original's index in ``orig``, as ghosts carry their owner's PPE row). ``squeeze``: the gas
+    compressed towards the interface by this factor along y."""
     liq = lattice([0, Y_I], [1.0, Y_S], DX)
     gas = lattice([0, Y_I - 0.6], [1.0, Y_I], DX, gas_kind, origin=[0, Y_I - 0.6])
+    gas[:, 1] = Y_I - squeeze * (Y_I - gas[:, 1])
     base = np.vstack([liq, gas])
     phase0 = np.r_[np.full(len(liq), LIQUID), np.full(len(gas), GAS)].astype(np.int8)
     x = np.vstack([base, base + [1.0, 0.0], base - [1.0, 0.0]])
@@ -76,6 +78,34 @@ def test_eq6_gradient_of_a_linear_field_at_both_boundaries(mode):
         assert np.allclose(a[mid, 0], 0.0, atol=1e-12)
     else:                    # the flat fields beyond both boundaries: the rows next to them err
         assert np.max(np.abs(ratio - 1)) > 0.2
+
+
+@pytest.mark.parametrize("squeeze", [0.94, 1.06])
+def test_eq6_gradient_next_to_a_compressed_gas(squeeze):
+    """The gas compressed (or stretched) by 6% along y: the liquid rows next to it have a full
+    support, half of it on the gas's lattice. With the corrected gradient they get the exact
+    slope (compressed; stretched within 0.3%, the rows whose gas lies beyond the reach of part
+    of their support); the plain sum over the liquid lattice's moment is off by more than 0.4%,
+    up to 3.4% (the slab's force per over-pressure followed the gas's compression, 1.008 at
+    R = 2.33). The interface distance is the liquid's own share of a full kernel sum, so it
+    does not move with the gas: with the share of the present sum it was off by 1.2% here."""
+    import dataclasses
+    x, n, g, phase, orig = slab("staggered", squeeze)
+    vol = np.where(phase == GAS, squeeze * DX * DX, DX * DX)
+    p_i, p_inf = 23.0, 20.0
+    G = (p_i - p_inf) / (Y_S - Y_I)
+    p = np.where(phase == LIQUID, p_i - G * (x[:, 1] - Y_I), p_i)
+    gh = liquid_boundary(g, vol, W0, LC["sigma0"], LC["g_full"], TAB, DX)
+    rows = gh.corrected
+    y = x[:n, 1]
+    assert rows.any() and np.all(y[rows] < Y_I + 3 * DX)  # the rows with gas in reach
+    ratio = {}
+    for name, b in (("corrected", gh), ("plain", dataclasses.replace(gh, corrected=None))):
+        a = pressure_accel(g, p, np.full(len(x), 1000.0), vol, p_inf, np.full(n, LC["moment"]),
+                           ghost=b)
+        ratio[name] = a[:, 1] / (G / 1000.0)
+    assert np.allclose(ratio["corrected"][rows], 1.0, atol=1e-9 if squeeze < 1 else 3e-3)
+    assert np.max(np.abs(ratio["plain"][rows] - 1.0)) > 4e-3
 
 
 def test_ppe_puts_the_dirichlet_values_at_the_boundaries():

@@ -23,7 +23,7 @@ Laplacian vanishes on it and the eq. 6 gradient returns its slope exactly (times
   ``w_a = -(2/rho_L) M(d)/d`` (eq. 3's penalty term, ghost form) and eq. 6 gains
   ``(p_a - P_inf)(M(d) - Q(d)/d) n_a`` on top of its missing-neighbours-at-``P_inf`` sum.
 - The distances come from kernel sums: the Shepard sum ``S_a = sum V W / sigma_0`` for the free
-  surface and the colour (liquid fraction of that sum) for the gas interface, each inverted
+  surface and the liquid's own part of it for the gas interface, each inverted
   through the lattice's own half-space profile ``C(d)``, which makes ``d`` exact for a lattice
   row next to a flat boundary. The normals are the directions of the missing support
   (``-sum V grad W``, free surface) and of the gas (``sum_gas V grad W``).
@@ -147,7 +147,10 @@ def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_fu
     vw = vj * q.w
     total = q.sum(vw) + self_w
     gas_j = q.phj == GAS
-    colour = (q.sum(np.where(gas_j, 0.0, vw)) + self_w) / total
+    # the liquid's own share of a full kernel sum: the interface then sits half a spacing past
+    # the liquid's last row whatever the gas's compression (the share of the present sum moved
+    # it with the gas's lattice: 1.2% of the slope at 6% compression)
+    colour = (q.sum(np.where(gas_j, 0.0, vw)) + self_w) / sigma0
     n_gas, _ = _unit(q.sum(np.where(gas_j, vj, 0.0)[:, None] * q.gradw))
     n_fs, _ = _unit(-q.sum(vj[:, None] * q.gradw))
     d_gas = np.maximum(tables.distance(colour), floor * dx)
