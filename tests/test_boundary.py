@@ -200,3 +200,40 @@ def test_density_kernel_follows_a_compression(name, lo, hi):
         rho.append(np.sum(k.w(r, h)) * DX * DX)
     response = -(np.log(rho[1]) - np.log(rho[0])) / 2e-3
     assert lo < response < hi
+
+
+def test_bulk_pressure_replaces_the_band_next_to_the_liquid():
+    """``interface_row = "bulk"``: the gas rows with liquid in reach, and the rows next to them,
+    take the pressure of the gas behind; deeper rows and a uniform gas are left as they are."""
+    from cisph_par.physics.boundary import bulk_gas_pressure
+    liq = lattice([0, Y_I], [1.0, Y_S], DX)
+    gas = lattice([0, Y_I - 1.2], [1.0, Y_I], DX, "staggered", origin=[0, Y_I - 1.2])
+    ng = len(gas)
+    base = np.vstack([gas, liq])
+    phase0 = np.r_[np.full(ng, GAS), np.full(len(liq), LIQUID)].astype(np.int8)
+    x = np.vstack([base, base + [1.0, 0.0], base - [1.0, 0.0]])
+    phase = np.tile(phase0, 3)
+    orig = np.tile(np.arange(len(base)), 3)
+    pairs = build_pairs(x, ng, K.support * H)
+    i, j = pairs.i.astype(np.int64), pairs.j.astype(np.int64)
+    g = make_geom(i, j, x, K, H, ng, phase[i], phase[j])
+    vol = np.full(len(x), DX * DX)
+    calls = []
+
+    def exchange(owned):
+        calls.append(1)
+        return np.where(orig < ng, owned[np.minimum(orig, ng - 1)], 0.0)
+
+    depth = Y_I - x[:, 1]
+    bulk = 21.0
+    # lattice artifacts in the four rows next to the liquid, a flat bulk behind them
+    p = np.where(phase == GAS, bulk + np.where(depth < 4 * DX, 0.02 * np.cos(depth / DX * 7), 0.0),
+                 0.0)
+    out = bulk_gas_pressure(g, vol, p, exchange)
+    assert len(calls) == 3
+    band = depth[:ng] < 3.5 * DX
+    assert np.allclose(out[band], bulk, atol=2e-3)   # the band reads the gas behind it
+    deep = depth[:ng] > 6 * DX
+    assert np.all(out[deep] == p[:ng][deep])          # the rest is left alone
+    flat = bulk_gas_pressure(g, vol, np.where(phase == GAS, bulk, 0.0), exchange)
+    assert np.allclose(flat, bulk, rtol=1e-14)

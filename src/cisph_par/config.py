@@ -119,7 +119,9 @@ class Solver:
     relaxation_time: float = math.inf    # number-density relaxation of the liquid (off)
     boundary: str = "ghost"              # liquid boundary values: "ghost" or "penalty"
     interface_row: str = "seen"          # ghost: the gas interface row's pressure replaced
-                                         # in what the liquid sees, or in every use
+                                         # in what the liquid sees ("seen"), in every use
+                                         # ("pressure"), or that and the liquid sees the
+                                         # band next to it at the bulk's pressure ("bulk")
 
 
 @dataclass(frozen=True)
@@ -447,7 +449,7 @@ def _optional_sections(raw: dict, dim: int) -> dict:
         "max_it": (_int, 1000, _positive),
         "relaxation_time": (_float_or_inf, math.inf, _positive),
         "boundary": (_str, "ghost", _one_of(("ghost", "penalty"))),
-        "interface_row": (_str, "seen", _one_of(("seen", "pressure")))}) or Solver()
+        "interface_row": (_str, "seen", _one_of(("seen", "pressure", "bulk")))}) or Solver()
     st = _section(raw, "surface_tension", SurfaceTension, {
         "sigma": (_float, ..., _nonneg), "model": (_str, "csf", _one_of(("csf", "adami", "jump")))})
     out = _section(raw, "output", Output, {

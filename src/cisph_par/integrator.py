@@ -28,7 +28,8 @@ from .neighbors import build_pairs
 from .parallel import build_halo, distribute, migrate
 from .physics import PairGeom, make_geom
 from .physics.boundary import (boundary_tables, curvature_at_interface, interface_average,
-                               interface_distance, interface_gas_pressure, liquid_boundary)
+                               bulk_gas_pressure, interface_distance, interface_gas_pressure,
+                               liquid_boundary)
 from .physics.gas import density_kernel, gas_density, isothermal_pressure
 from .physics.pressure import pressure_accel
 from .physics.shifting import shift_displacement
@@ -103,6 +104,7 @@ class Simulation:
             parts.add_field(name, np.float64 if vec else np.int64, vec)
         if self.tables is not None:     # the gas pressure the liquid sees (ghost boundary)
             parts.add_field("p_seen")
+            parts.add_field("scratch")
         if self.st is not None or cfg.shifting is not None:   # scratch fields for exchanges
             parts.add_field("st_vec", np.float64, True)
             parts.add_field("st_scal", np.float64, False)
@@ -216,9 +218,11 @@ class Simulation:
             parts.rho[:n][gas] = rho[gas]
             parts.p[:n][gas] = isothermal_pressure(rho[gas], self.gas.c)
             self.halo.update(parts, ["rho", "p"])
-            if self.tables is not None and self.cfg.solver.interface_row == "pressure":
-                # the interface row takes the pressure of the rows behind it, in every use
-                p = interface_gas_pressure(g, parts.m / parts.rho, parts.p, self.dx)
+            mode = self.cfg.solver.interface_row
+            if self.tables is not None and mode != "seen":
+                # the interface row (or band) takes the pressure of the gas behind it, in every use
+                vol = parts.m / parts.rho
+                p = interface_gas_pressure(g, vol, parts.p, self.dx)
                 parts.p[:n][gas] = p[gas]
                 self.halo.update(parts, ["p"])
             wall = ph[:n] == WALL
@@ -243,8 +247,12 @@ class Simulation:
         if self.tables is None:
             return None
         parts, n = self.parts, self.parts.n_owned
-        parts.f["p_seen"][:n] = interface_gas_pressure(g, vol, parts.p, self.dx) \
-            if self.gas is not None else parts.p[:n]
+        if self.gas is None:
+            parts.f["p_seen"][:n] = parts.p[:n]
+        elif self.cfg.solver.interface_row == "bulk":
+            parts.f["p_seen"][:n] = bulk_gas_pressure(g, vol, parts.p, self._exchange_scalar)
+        else:
+            parts.f["p_seen"][:n] = interface_gas_pressure(g, vol, parts.p, self.dx)
         self.halo.update(parts, ["p_seen"])
         return liquid_boundary(g, vol, self.w0, self.lc_liq["sigma0"], self.lc_liq["g_full"],
                                self.tables, self.dx)
@@ -281,6 +289,13 @@ class Simulation:
     def _p_seen(self) -> np.ndarray:
         """Pressures as the liquid sees them: the interface gas row's replaced (ghost mode)."""
         return self.parts.p if self.tables is None else self.parts.f["p_seen"]
+
+    def _exchange_scalar(self, owned: np.ndarray) -> np.ndarray:
+        """Owned-row scalars -> owned + ghost rows, through the halo (a scratch field)."""
+        arr = self.parts.f["scratch"]
+        arr[: self.parts.n_owned] = owned
+        self.halo.update(self.parts, ["scratch"])
+        return arr.copy()
 
     def _exchange(self, owned: np.ndarray) -> np.ndarray:
         """Owned-row values -> owned + ghost rows, through the halo (surface-tension passes)."""

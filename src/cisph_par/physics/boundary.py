@@ -216,6 +216,49 @@ def interface_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, dx: floa
     return out
 
 
+def bulk_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, exchange,
+                      share: float = 1e-3) -> np.ndarray:
+    """Gas pressures with the band next to the liquid given the pressure of the gas behind it
+    (``solver.interface_row = "bulk"``), per owned row.
+
+    The band is two layers deep: ``near`` (gas with liquid in reach, more than ``share`` of its
+    kernel sum) and ``next`` (gas with a ``near`` particle in reach). ``next`` takes the
+    Shepard average of its gas neighbours outside both; then ``near`` that of its ``next``
+    neighbours' new values. Why: under the symmetric eq. 1 with its background pressure, the
+    gas rows next to another phase's lattice settle with pressures off the bulk by a fixed
+    fraction of the compression (planar 1000:1 at 6.8% compression: +0.018, -0.009, +0.003 in
+    rows 2-4 against the bulk's 1.46 over-pressure, the same at dx 0.1 and 0.05), and the
+    liquid, which reads them as its Dirichlet values, felt a gas 0.5-0.6% too stiff at every
+    resolution. The bulk's own error (the rows at the wall and the interface hold their
+    volume) falls with ``dx``. The average is of zeroth order: in a gas with a pressure gradient
+    ``G`` it is off by about ``G`` times 4-5 spacings, which falls with ``dx`` too.
+
+    ``exchange``: owned-row values -> owned + ghost rows (a halo refresh); three per call.
+    """
+    n = g.n_owned
+    q = _Sub(g, g.phi == GAS)
+    gas_j, liq_j = q.phj == GAS, q.phj == LIQUID
+    vw = vol[q.j] * q.w
+    is_gas = np.zeros(n, bool)
+    is_gas[q.i] = True
+    frac = q.sum(np.where(liq_j, vw, 0.0)) / np.maximum(q.sum(vw), 1e-300)
+    near = is_gas & (frac > share)
+    near_all = exchange(near.astype(float)) > 0.5
+    nxt = is_gas & ~near & (q.sum(np.where(gas_j & near_all[q.j], 1.0, 0.0)) > 0)
+    nxt_all = exchange(nxt.astype(float)) > 0.5
+    out = p[:n].copy()
+    far = gas_j & ~near_all[q.j] & ~nxt_all[q.j]
+    wsum = q.sum(np.where(far, vw, 0.0))
+    use = nxt & (wsum > 0)
+    out[use] = q.sum(np.where(far, vw * p[q.j], 0.0))[use] / wsum[use]
+    p_all = exchange(out)
+    src = gas_j & nxt_all[q.j]
+    wsum = q.sum(np.where(src, vw, 0.0))
+    use = near & (wsum > 0)
+    out[use] = q.sum(np.where(src, vw * p_all[q.j], 0.0))[use] / wsum[use]
+    return out
+
+
 def interface_distance(g: PairGeom, vol: np.ndarray, w0: float, tables: BoundaryTables,
                        dx: float, floor: float = 0.25) -> np.ndarray:
     """Each owned particle's distance to the gas-liquid interface, from its own phase's share of
