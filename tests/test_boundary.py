@@ -132,7 +132,7 @@ def test_ppe_puts_the_dirichlet_values_at_the_boundaries():
 
 
 def test_static_slab_force_is_the_over_pressure():
-    """The planar scene from rest: the slab's acceleration per (P_B - P_inf)/(rho_L H) is 1.002
+    """The planar scene from rest: the slab's acceleration per (P_B - P_inf)/(rho_L H) is 0.9995
     at dx 0.1 with ghost values (0.970 with the penalty); P_B here is the top gas row's pressure,
     which the ghost mode replaces by the row behind it."""
     from mpi4py import MPI
