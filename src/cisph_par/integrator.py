@@ -247,9 +247,10 @@ class Simulation:
         if self.tables is None:
             return None
         parts, n = self.parts, self.parts.n_owned
-        if self.gas is None:
+        mode = self.cfg.solver.interface_row
+        if self.gas is None or mode == "pressure":   # "pressure": p already holds the replacement
             parts.f["p_seen"][:n] = parts.p[:n]
-        elif self.cfg.solver.interface_row == "bulk":
+        elif mode == "bulk":
             parts.f["p_seen"][:n] = bulk_gas_pressure(g, vol, parts.p, self._exchange_scalar)
         else:
             parts.f["p_seen"][:n] = interface_gas_pressure(g, vol, parts.p, self.dx)
