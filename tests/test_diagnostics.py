@@ -47,9 +47,14 @@ def test_mixing_counts_particles_moved_into_the_other_phase():
 
 
 def test_roughness_at_start():
-    """The planar interface is one flat row; the lattice-filled circle has its staircase."""
+    """The planar interface is one flat row; the ring-filled circle (settled) is nearly round;
+    a lattice-filled circle has its staircase."""
     assert measure(make("planar_rp_1000"))["roughness"] < 1e-9
-    assert 0.15 < measure(make("circular_rp_10"))["roughness"] < 0.35
+    assert measure(make("circular_rp_10"))["roughness"] < 0.05
+    cfg = config.load(ROOT / "config" / "circular_rp_10.toml",
+                      ("scene.dx=0.1", "region.0.lattice=square", "region.1.lattice=staggered",
+                       "time.settle=0", "phase.gas.calibrate_mass=false"))
+    assert 0.15 < measure(Simulation(cfg, MPI.COMM_SELF, []))["roughness"] < 0.35
 
 
 def test_planar_roughness_is_the_rms_displacement():

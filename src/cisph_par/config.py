@@ -27,7 +27,7 @@ SHAPE_KEYS = {
     "shell": ("center", "r_inner", "r_outer"),
     "polygon": ("file",),
 }
-LATTICES = ("square", "staggered")
+LATTICES = ("square", "staggered", "rings")
 
 
 @dataclass(frozen=True)
@@ -82,6 +82,7 @@ class Phase:
     c: Optional[float] = None
     nu: float = 0.0
     density_kernel: str = "quintic"    # gas only: the summation's kernel, or "scene"
+    calibrate_mass: bool = False        # gas only: masses that make the initial density rho
 
 
 @dataclass(frozen=True)
@@ -98,6 +99,7 @@ class TimeSec:
     output_interval: float = 1.0
     dt_max: float = math.inf
     dt_min: float = 1e-9
+    settle: float = 0.0      # gas settling before t = 0, the liquid held (Simulation.settle)
 
 
 @dataclass(frozen=True)
@@ -128,6 +130,14 @@ class Solver:
 class SurfaceTension:
     sigma: float
     model: str = "csf"
+    # the |n|-weighted average of the curvature (surface_tension.smooth_curvature); "auto":
+    # on for the body-force models, off for "jump", which carries each row's own estimate to
+    # the interface point (smoothing first centres it there already: 2-5% low on rings)
+    smooth: str = "auto"
+
+    @property
+    def smoothing(self) -> bool:
+        return self.smooth == "on" or (self.smooth == "auto" and self.model != "jump")
 
 
 @dataclass(frozen=True)
@@ -363,8 +373,9 @@ def _phases(raw: dict) -> dict:
         dk = p.take("density_kernel", _str, "quintic",
                     _one_of(("quintic", "wendland_c2", "cubic", "scene"))) if name == "gas" \
             else "scene"
+        cal = p.take("calibrate_mass", _bool, False) if name == "gas" else False
         p.done()
-        out[name] = Phase(name, model, rho, c, nu, dk)
+        out[name] = Phase(name, model, rho, c, nu, dk, cal)
     return out
 
 
@@ -434,7 +445,7 @@ def _optional_sections(raw: dict, dim: int) -> dict:
     time = _section(raw, "time", TimeSec, {
         "t_end": (_float, ..., _positive), "cfl": (_float, 0.25, _positive),
         "output_interval": (_float, 1.0, _positive), "dt_max": (_float_or_inf, math.inf, _positive),
-        "dt_min": (_float, 1e-9, _positive)}, required=True)
+        "dt_min": (_float, 1e-9, _positive), "settle": (_float, 0.0, _nonneg)}, required=True)
     ref = _section(raw, "reference", Reference, {
         "model": (_str, "none", _one_of(REFERENCE_MODELS)), "R0": (_float, None, _positive),
         "R_inf": (_float, None, _positive), "P_B0": (_float, None, _positive),
@@ -451,7 +462,8 @@ def _optional_sections(raw: dict, dim: int) -> dict:
         "boundary": (_str, "ghost", _one_of(("ghost", "penalty"))),
         "interface_row": (_str, "seen", _one_of(("seen", "pressure", "bulk")))}) or Solver()
     st = _section(raw, "surface_tension", SurfaceTension, {
-        "sigma": (_float, ..., _nonneg), "model": (_str, "csf", _one_of(("csf", "adami", "jump")))})
+        "sigma": (_float, ..., _nonneg), "model": (_str, "csf", _one_of(("csf", "adami", "jump"))),
+        "smooth": (_str, "auto", _one_of(("auto", "on", "off")))})
     out = _section(raw, "output", Output, {
         "fields": (lambda v, n: tuple(_str(x, f"{n}[{k}]") for k, x in enumerate(
             v if isinstance(v, list) else _bad_list(n, v))), Output.fields, None),

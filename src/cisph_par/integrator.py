@@ -81,6 +81,7 @@ class Simulation:
         self.liq = cfg.phases.get("liquid")
         self.gas = cfg.phases.get("gas")
         gas_kind = next((r.lattice for r in cfg.regions if r.phase == "gas"), "square")
+        gas_kind = "staggered" if gas_kind == "rings" else gas_kind   # rings pack staggered
         self.lc_liq = lattice_constants(self.kernel, self.h, self.dx, self.dim, "square")
         self.lc_gas = lattice_constants(self.kernel, self.h, self.dx, self.dim, gas_kind)
         self.rho_kernel = None          # the gas's density kernel, when it is not the scene's
@@ -122,11 +123,69 @@ class Simulation:
             from .ppe import PPESolver
             self.ppe = PPESolver(comm, cfg.solver, petsc_args)
         self.rebuild()
-        if not self.comm.allreduce(bool(np.any(parts.p[:parts.n_owned]))):  # a fresh start
+        self.settling, self.settle_steps = False, 0
+        start = not self.comm.allreduce(bool(np.any(parts.p[:parts.n_owned])))  # not a restart
+        if start:
+            if self.gas is not None and self.gas.calibrate_mass:
+                self._calibrate_gas_mass()
             self._initial_pressure()
         if math.isfinite(self.tau) and fresh:
             n = parts.n_owned
             parts.f["sigma_ref"][:n] = liquid_number_density(self._geom(), self.w0)
+        if start and cfg.time.settle > 0 and self.gas is not None:
+            self.settle_steps = self.settle(cfg.time.settle)
+
+    def _calibrate_gas_mass(self, sweeps: int = 200, tol: float = 1e-10) -> None:
+        """Scale each gas particle's mass so that its summed density is the phase's ``rho``
+        (``[phase.gas] calibrate_mass``): ``m_a <- m_a rho_0 / rho_a``, repeated until the
+        largest deviation is below ``tol`` (or ``sweeps`` passes; collective).
+
+        Why: the summation of a ring packing, or of a lattice-filled circle's staircase, is not
+        the staggered lattice's whose sum divides it: uncalibrated, the rings at the interface
+        and at the centre start off ``rho_0`` (a lattice-filled circle's corner rows by up to
+        40% at R/dx = 5), so the bubble starts out of equilibrium and rings."""
+        from mpi4py import MPI
+        parts, n = self.parts, self.parts.n_owned
+        gas = parts.phase[:n] == GAS
+        g = self._geom()
+        for _ in range(sweeps):
+            rho = self._summed_gas_density(g, parts.m / parts.rho)[gas]
+            dev = self.comm.allreduce(float(np.max(np.abs(rho / self.gas.rho - 1.0)))
+                                      if rho.size else 0.0, op=MPI.MAX)
+            if dev < tol:
+                break
+            parts.m[:n][gas] *= self.gas.rho / rho
+            self.halo.update(parts, ["m"])
+
+    def settle(self, duration: float) -> int:
+        """Let the gas find its place against the liquid before ``t = 0`` (``[time] settle``).
+
+        Steps at ``P_inf(0)`` with the liquid held where it is and the gas's velocity damped
+        (``v <- v exp(-dt / tau)``, ``tau = duration / 8``); then the clock, the step count and
+        all velocities go back to 0 (and the gas masses are calibrated again when the scene
+        asks). Why: the two lattices meet with a gap that is not the gap the pair forces hold,
+        so a lattice-filled bubble's gas rows move into it in the first acoustic times, the
+        bubble pressure drops by ~1% (R/dx = 5-10) and the bubble rings. Returns the steps."""
+        parts = self.parts
+        self.settling, steps, t = True, 0, 0.0
+        tau = duration / 8.0
+        while t < duration:
+            if self.gas.calibrate_mass:     # the gas pressure held uniform while it settles
+                self._calibrate_gas_mass(sweeps=2, tol=0.0)
+            info = self.step()
+            t += info.dt
+            self.t = 0.0
+            n = parts.n_owned
+            gas = parts.phase[:n] == GAS
+            parts.v[:n][gas] *= math.exp(-info.dt / tau)
+            steps += 1
+        self.settling = False
+        parts.v[:] = 0.0
+        self.step_no = 0
+        if self.gas.calibrate_mass:
+            self._calibrate_gas_mass()
+        self._gas_pressure(self._geom())
+        return steps
 
     def _initial_pressure(self) -> None:
         """Gas and wall pressure from the initial density; the liquid starts at ``P_inf(0)``
@@ -314,7 +373,7 @@ class Simulation:
         model = adami_accel if self.st.model == "adami" else csf_accel
         acc, _, kappa = model(g, self.parts.phase, vol, self.parts.rho, self.st.sigma, self.h,
                               self.lc_liq["moment"], exchange=self._exchange, w0=self.w0,
-                              return_parts=True)
+                              smooth=self.st.smoothing, return_parts=True)
         if self.st.model != "jump":
             return acc
         if self.tables is not None:     # ghost values put the jump at the interface itself
@@ -367,8 +426,9 @@ class Simulation:
         gas = ph[:n] == GAS
         parts.v[:n][gas] += dt * (a[gas] + acc[gas])
         liq = ph[:n] == LIQUID
-        parts.v[:n][liq] = parts.f["ustar"][:n][liq] + dt * a[liq]
-        moving = ph[:n] != WALL
+        if not self.settling:
+            parts.v[:n][liq] = parts.f["ustar"][:n][liq] + dt * a[liq]
+        moving = (ph[:n] != WALL) & ~(liq & self.settling)
         parts.x[:n][moving] += dt * parts.v[:n][moving]
         self._shift(g, vol)
         self.t += dt
@@ -382,7 +442,7 @@ class Simulation:
     def _shift(self, g: PairGeom, vol: np.ndarray) -> None:
         """Particle shifting of the liquid, when the scene has ``[shifting]`` and it is due."""
         sh = self.cfg.shifting
-        if sh is None or self.liq is None or self.step_no % sh.interval != 0:
+        if sh is None or self.liq is None or self.settling or self.step_no % sh.interval != 0:
             return
         t_sh = time.perf_counter()
         n = self.parts.n_owned

@@ -363,6 +363,9 @@ def _loop(loop: Loop, sim, cfg: Config, args, petsc_args: list, out: Path, comm,
     if comm.rank == 0 and not args.quiet:
         print(f"{cfg.scene.name}: {n_total} particles on {comm.size} rank(s), dx {cfg.scene.dx:g}, "
               f"h {sim.h:.4g}, t {sim.t:g} -> {cfg.time.t_end:g}, output to {out}", flush=True)
+        if sim.settle_steps:
+            print(f"settled the gas for {cfg.time.settle:g} time units ({sim.settle_steps} steps, "
+                  f"the liquid held) before t = 0", flush=True)
     if sim.t == 0:
         loop.output(0.0)
     t_end = cfg.time.t_end

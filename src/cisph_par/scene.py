@@ -102,13 +102,51 @@ def _in_polygon(v: np.ndarray, x: np.ndarray) -> np.ndarray:
     return res
 
 
-def _fill(shape: Shape, dim: int, dx: float, kind: str, origin, wrap) -> np.ndarray:
+def rings(center, r_inner: float, r_outer: float, dx: float) -> tuple[np.ndarray, np.ndarray]:
+    """Concentric rings filling ``r_inner <= r <= r_outer`` (2D): points and their areas.
+
+    Ring ``k`` sits at ``r_k = r_inner + (k + 1/2) dx`` with ``n_k = round(2 pi r_k / dx)``
+    points, every other ring turned by half a step (a staggered packing). Each point carries
+    the area ``2 pi r_k dx / n_k`` of its ring, so the areas add up to the shape's exactly and
+    the boundary circles are smooth: a lattice-filled circle's staircase puts its interface
+    rows up to ``dx/2`` off the circle (roughness 0.26 dx), which the curvature and the
+    interface rows' densities see. The number of rings is the nearest integer to
+    ``(r_outer - r_inner)/dx``, the radial spacing adjusted to fit.
+    """
+    nr = max(int(round((r_outer - r_inner) / dx)), 1)
+    dr = (r_outer - r_inner) / nr
+    pts, area = [], []
+    for k in range(nr):
+        r = r_inner + (k + 0.5) * dr
+        n = max(int(round(2.0 * np.pi * r / dx)), 1)
+        th = (np.arange(n) + 0.5 * (k % 2)) * (2.0 * np.pi / n)
+        pts.append(np.c_[r * np.cos(th), r * np.sin(th)] + np.asarray(center, float))
+        area.append(np.full(n, 2.0 * np.pi * r * dr / n if r > 0 else np.pi * dr * dr))
+    return np.concatenate(pts), np.concatenate(area)
+
+
+def _fill_rings(shape: Shape, dim: int, dx: float) -> tuple[np.ndarray, np.ndarray]:
+    if dim != 2 or shape.type not in ("circle", "annulus"):
+        raise InputError(f"lattice = \"rings\": only for a 2D circle or annulus (got a {dim}D "
+                         f"{shape.type})")
+    if shape.type == "circle":
+        return rings(shape.center, 0.0, shape.radius, dx)
+    return rings(shape.center, shape.r_inner, shape.r_outer, dx)
+
+
+def _fill(shape: Shape, dim: int, dx: float, kind: str, origin, wrap) -> tuple[np.ndarray, np.ndarray]:
+    """Points of a shape's fill and their volumes."""
+    if kind == "rings":
+        pts, vol = _fill_rings(shape, dim, dx)
+        wrap(pts)
+        return pts, vol
     lo, up = shape_bounds(shape, dim)
     pts = lattice(lo, up, dx, kind, origin)
     # a staggered row's last point steps onto the periodic seam; wrap it before the inside
     # test, or round-off drops it at some widths
     wrap(pts)
-    return pts[inside(shape, pts)]
+    pts = pts[inside(shape, pts)]
+    return pts, np.full(len(pts), dx ** dim)
 
 
 def build(cfg: Config) -> InitialParticles:
@@ -123,23 +161,24 @@ def build(cfg: Config) -> InitialParticles:
             x[:, d] = lo[d] + np.mod(x[:, d] - lo[d], L[d])
     pieces: list = []   # (x, phase_code, rho, velocity function)
     for reg in cfg.regions:
-        pts = _fill(reg.shape, dim, dx, reg.lattice, origin, wrap)
-        pieces = [(x[~inside(reg.shape, x)], *rest) for x, *rest in pieces]
-        pieces.append((pts, PHASE_CODES[reg.phase], cfg.phases[reg.phase].rho, reg))
+        pts, vol = _fill(reg.shape, dim, dx, reg.lattice, origin, wrap)
+        keep = [~inside(reg.shape, x) for x, *_ in pieces]
+        pieces = [(x[k], v[k], *rest) for k, (x, v, *rest) in zip(keep, pieces)]
+        pieces.append((pts, vol, PHASE_CODES[reg.phase], cfg.phases[reg.phase].rho, reg))
     for wall in cfg.walls:
-        pts = _fill(wall.shape, dim, dx, wall.lattice, origin, wrap)
+        pts, vol = _fill(wall.shape, dim, dx, wall.lattice, origin, wrap)
         # walls take the density of the phase they bound; the gas if there is one
         rho_w = cfg.phases["gas"].rho if "gas" in cfg.phases else cfg.phases["liquid"].rho
-        pieces.append((pts, WALL, rho_w, None))
+        pieces.append((pts, vol, WALL, rho_w, None))
     xs, vs, ms, rhos, phs = [], [], [], [], []
-    for x, code, rho, reg in pieces:
+    for x, vol, code, rho, reg in pieces:
         v = np.zeros_like(x)
         if reg is not None:
             v += np.asarray(reg.velocity)
             if reg.velocity_gradient is not None:
                 v += x @ np.asarray(reg.velocity_gradient).T
         xs.append(x), vs.append(v), phs.append(np.full(len(x), code, np.int8))
-        ms.append(np.full(len(x), rho * dx ** dim)), rhos.append(np.full(len(x), rho))
+        ms.append(rho * vol), rhos.append(np.full(len(x), rho))
     x = np.concatenate(xs) if xs else np.zeros((0, dim))
     wrap(x)
     if np.count_nonzero(np.concatenate(phs) != WALL) == 0:
