@@ -5,7 +5,8 @@
 
 For each radius, density ratio and surface-tension model it builds `config/laplace_static.toml`
 with the bubble of radius R in a liquid ring out to R + 1, the gas at the Young–Laplace
-pressure `P_B0 = P_inf + S/R` (`c^2 = P_B0 / rho_g`), runs it serially to `t_end`, and prints
+pressure `P_B0 = P_inf + S/R` (`c^2 = P_B0 / rho_g`), settles the gas for `max(4, 8 R/c)`
+before `t = 0` (the scene's `[time] settle`), runs it serially to `t_end`, and prints
 `(P_B - P_inf) R / S` averaged over the second half of the run, the bubble's radius change, and the
 largest liquid speed over `sqrt(S / (rho_L R))` at the end (the issue's bound is 1e-2).
 """
@@ -37,7 +38,10 @@ def overrides(R: float, ratio: float, model: str, dx: float, t_end: float) -> li
             f"region.1.shape.radius={R}", f"phase.gas.rho={rho_g}",
             f"phase.gas.c={math.sqrt(pb0 / rho_g)}", f"reference.R0={R}",
             f"reference.R_inf={R + 1.0}", f"reference.P_B0={pb0}",
-            f"time.t_end={t_end}"]
+            f"time.t_end={t_end}",
+            # the gas settles for 8 acoustic times R/c (at least the scene's 4): at R = 1, 10:1
+            # (R/c = 2.2) a 4-unit settling left the gas rings unsettled (0.951 S/R, 4e-2)
+            f"time.settle={max(4.0, 8.0 * R / math.sqrt(pb0 / rho_g))}"]
 
 
 def run_one(R, ratio, model, dx, t_end, extra) -> dict:

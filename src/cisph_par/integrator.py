@@ -178,6 +178,7 @@ class Simulation:
             n = parts.n_owned
             gas = parts.phase[:n] == GAS
             parts.v[:n][gas] *= math.exp(-info.dt / tau)
+            self.halo.update(parts, ["v"])      # the ghosts' copies too (viscosity reads them)
             steps += 1
         self.settling = False
         parts.v[:] = 0.0

@@ -16,7 +16,8 @@ COMM = MPI.COMM_WORLD
 def disturbed(scene: str, comm) -> dict:
     """The scene at dx 0.1 with 0.1 dx of noise on every fluid particle and every 37th gas
     particle moved deep into the liquid, all by global id, so every rank count sees the same."""
-    cfg = config.load(ROOT / "config" / f"{scene}.toml", ("scene.dx=0.1",))
+    # no settling: the measure is compared on the same positions, bit for bit
+    cfg = config.load(ROOT / "config" / f"{scene}.toml", ("scene.dx=0.1", "time.settle=0"))
     sim = Simulation(cfg, comm, [])
     p, n = sim.parts, sim.parts.n_owned
     total = comm.allreduce(n)

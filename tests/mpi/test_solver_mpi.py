@@ -45,7 +45,9 @@ def test_series_and_particles_match_one_rank():
 @pytest.mark.parametrize("extra", [(), ("shifting.coeff=0.1",)])
 def test_surface_tension_step_matches_one_rank(extra):
     """The jump model's curvature (and shifting's normals) pass exchange halos: the same
-    particles on N ranks as on 1."""
+    particles on N ranks as on 1. The scene settles its gas first (4 time units, the masses
+    recalibrated every step), which must be rank-count independent too: its damping once
+    left the ghosts' velocities undamped, 2e-5 off after the settling."""
     def final(comm):
         cfg = config.load(ROOT / "config" / "laplace_static.toml",
                           ("scene.dx=0.1", "solver.rtol=1e-12") + extra)
