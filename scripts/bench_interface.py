@@ -34,7 +34,8 @@ VARIANTS = {
 def one(dx: float, extra: tuple, steps: int, warmup: int, comm) -> dict:
     from cisph_par import config
     from cisph_par.integrator import Simulation
-    cfg = config.load("config/circular_rp_10.toml", (f"scene.dx={dx}",) + extra)
+    # no settling: it is set-up, not step cost, and would run once per variant and round
+    cfg = config.load("config/circular_rp_10.toml", (f"scene.dx={dx}", "time.settle=0") + extra)
     sim = Simulation(cfg, comm, [])
     for _ in range(warmup):
         sim.step()

@@ -24,6 +24,7 @@ import numpy as np
 from mpi4py import MPI
 
 from cisph_par import GAS, LIQUID, config
+from cisph_par.errors import UnstableRun
 from cisph_par.integrator import Simulation
 
 
@@ -81,7 +82,12 @@ def main() -> None:
     for model in a.models.split(","):
         for ratio in (float(x) for x in a.ratios.split(",")):
             for R in (float(x) for x in a.radii.split(",")):
-                s = run_one(R, ratio, model, a.dx, a.t_end, a.set)
+                try:
+                    s = run_one(R, ratio, model, a.dx, a.t_end, a.set)
+                except UnstableRun as exc:     # a row of the table, not the end of the study
+                    print(f"| {model} | {ratio:g} | {R:g} | {R / a.dx:g} | unstable: {exc} |",
+                          flush=True)
+                    continue
                 print(f"| {model} | {ratio:g} | {R:g} | {R / a.dx:g} | {s['yl']:.4f} | {s['yl_spread']:.4f} "
                       f"| {s['dR']:+.2e} | {s['u_spur']:.2e} | {s['u_spur_max_late']:.2e} | {s['steps']} "
                       f"| {s['wall']:.0f} |", flush=True)

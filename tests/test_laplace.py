@@ -10,9 +10,9 @@ from cisph_par.integrator import Simulation
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def run(model, t_end=5.0):
+def run(model, t_end=5.0, extra=()):
     cfg = config.load(ROOT / "config" / "laplace_static.toml",
-                      ("scene.dx=0.1", f"surface_tension.model={model}", "time.t_end=100"))
+                      ("scene.dx=0.1", f"surface_tension.model={model}", "time.t_end=100") + extra)
     sim = Simulation(cfg, MPI.COMM_SELF, [])
     rows = []
     while sim.t < t_end:
@@ -28,19 +28,22 @@ def run(model, t_end=5.0):
 import pytest
 
 
-@pytest.mark.parametrize("model", ["jump", "adami"])
-def test_model_holds_the_laplace_pressure(model):
-    """R = 0.5 at dx 0.1 (5 spacings), 10:1, t in [3, 5]: jump 0.981 S/R, adami 0.977 (with the
-    ghost boundary; 0.962 and 1.201 with the penalty one)."""
-    r = run(model)
+@pytest.mark.parametrize("model,extra", [("jump", ()), ("adami", ("solver.interface_row=seen",))])
+def test_model_holds_the_laplace_pressure(model, extra):
+    """R = 0.5 at dx 0.1 (5 spacings), 10:1, t in [3, 5], the scene's rings and settled gas:
+    jump 1.014 S/R with the scene's interface_row = "bulk"; adami 1.002 with "seen" (0.955
+    with "bulk", whose band values are made for the jump). On the lattice-filled circle they
+    read 0.981 and 0.977; at dx 0.05 adami reads 0.82 (README)."""
+    r = run(model, extra=extra)
     late = r[r[:, 0] > 3.0]
     assert abs(np.mean(late[:, 2]) - 1.0) < 0.03
     assert np.max(np.abs(r[:, 1] / r[0, 1] - 1)) < 0.01        # the bubble keeps its size
 
 
 def test_csf_runs_and_its_deficit_is_known():
-    """The paper's CSF body force at 10:1 holds only 0.55 S/R here (0.81 with the penalty
-    boundary): the README's surface-tension section. This pins the behaviour, not a target."""
+    """The paper's CSF body force at 10:1 holds only 0.52 S/R here (0.81 with the penalty
+    boundary, on the lattice-filled circle): the README's surface-tension section. This pins
+    the behaviour, not a target."""
     r = run("csf")
     late = r[r[:, 0] > 3.0]
     assert np.all(np.isfinite(r)) and 0.4 < np.mean(late[:, 2]) < 0.7
