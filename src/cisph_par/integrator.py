@@ -105,8 +105,8 @@ class Simulation:
             parts.add_field(name, np.float64 if vec else np.int64, vec)
         if self.tables is not None:     # the gas pressure the liquid sees (ghost boundary)
             parts.add_field("p_seen")
-            parts.add_field("scratch")
-        if self.st is not None or cfg.shifting is not None:   # scratch fields for exchanges
+        if self.st is not None or cfg.shifting is not None or self.tables is not None:
+            # scratch fields for the exchanges of surface tension, shifting and the bulk band
             parts.add_field("st_vec", np.float64, True)
             parts.add_field("st_scal", np.float64, False)
         self.tau = cfg.solver.relaxation_time
@@ -311,7 +311,7 @@ class Simulation:
         if self.gas is None or mode == "pressure":   # "pressure": p already holds the replacement
             parts.f["p_seen"][:n] = parts.p[:n]
         elif mode == "bulk":
-            parts.f["p_seen"][:n] = bulk_gas_pressure(g, vol, parts.p, self._exchange_scalar)
+            parts.f["p_seen"][:n] = bulk_gas_pressure(g, vol, parts.p, self._exchange)
         else:
             parts.f["p_seen"][:n] = interface_gas_pressure(g, vol, parts.p, self.dx)
         self.halo.update(parts, ["p_seen"])
@@ -351,15 +351,9 @@ class Simulation:
         """Pressures as the liquid sees them: the interface gas row's replaced (ghost mode)."""
         return self.parts.p if self.tables is None else self.parts.f["p_seen"]
 
-    def _exchange_scalar(self, owned: np.ndarray) -> np.ndarray:
-        """Owned-row scalars -> owned + ghost rows, through the halo (a scratch field)."""
-        arr = self.parts.f["scratch"]
-        arr[: self.parts.n_owned] = owned
-        self.halo.update(self.parts, ["scratch"])
-        return arr.copy()
-
     def _exchange(self, owned: np.ndarray) -> np.ndarray:
-        """Owned-row values -> owned + ghost rows, through the halo (surface-tension passes)."""
+        """Owned-row values -> owned + ghost rows, through the halo (scratch fields; the
+        surface-tension, shifting and bulk-band passes)."""
         name = "st_vec" if owned.ndim == 2 else "st_scal"
         arr = self.parts.f[name]
         arr[: self.parts.n_owned] = owned
