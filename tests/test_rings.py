@@ -15,19 +15,41 @@ ROOT = Path(__file__).resolve().parent.parent
 RINGS = ("region.0.lattice=rings", "region.1.lattice=rings")
 
 
-@pytest.mark.parametrize("r_in,r_out,dx", [(0.0, 0.5, 0.05), (0.5, 1.5, 0.1), (0.25, 1.25, 0.05)])
+@pytest.mark.parametrize("r_in,r_out,dx", [(0.0, 0.5, 0.05), (0.5, 1.5, 0.1), (0.25, 1.25, 0.05),
+                                          (0.0, 0.3, 0.1)])
 def test_rings_fill_the_area_exactly_and_evenly(r_in, r_out, dx):
     pts, area = scene.rings((0.3, -0.2), r_in, r_out, dx)
     assert area.sum() == pytest.approx(math.pi * (r_out ** 2 - r_in ** 2), rel=1e-12)
     r = np.hypot(pts[:, 0] - 0.3, pts[:, 1] + 0.2)
-    assert r.min() == pytest.approx(r_in + 0.5 * dx) and r.max() == pytest.approx(r_out - 0.5 * dx)
-    # every point's area is within 10% of dx^2 away from the centre's first rings
+    if r_in == 0.0:     # a disc: a centre point, rings at k dr, (K + 1/2) dr = r_out
+        dr = r_out / (int(round(r_out / dx)) + 0.5)
+        assert r.min() == 0.0 and np.count_nonzero(r == 0.0) == 1
+    else:
+        dr = (r_out - r_in) / round((r_out - r_in) / dx)
+        assert r.min() == pytest.approx(r_in + 0.5 * dr)
+    assert r.max() == pytest.approx(r_out - 0.5 * dr)
+    # every point's area is within 12% of dr dx away from the centre's first rings (a disc of 3 dx
+    # has dr = dx / 1.17 and rings of 6k points: 0.90 dr dx)
     outer = r > r_in + 2.5 * dx
-    assert np.all(np.abs(area[outer] / dx ** 2 - 1) < 0.1)
+    assert np.all(np.abs(area[outer] / (dr * dx) - 1) < 0.12)
     # no two points closer than 0.8 dx: the packing has no holes and no clumps
     from scipy.spatial import cKDTree
     d, _ = cKDTree(pts).query(pts, k=2)
     assert d[:, 1].min() > 0.8 * dx and np.median(d[:, 1]) < 1.05 * dx
+
+
+@pytest.mark.parametrize("r_in,r_out,dx", [(0.0, 0.5, 0.025), (0.5, 1.5, 0.05)])
+def test_rings_have_six_fold_symmetry(r_in, r_out, dx):
+    """A turn by 60 degrees maps the packing onto itself (so it seeds no shape mode below 6),
+    and by 30 degrees does not (it is not finer than 6-fold by accident)."""
+    from scipy.spatial import cKDTree
+    pts, _ = scene.rings((0.0, 0.0), r_in, r_out, dx)
+    tree = cKDTree(pts)
+    for deg, mapped in ((60.0, True), (30.0, False)):
+        a = math.radians(deg)
+        turned = pts @ np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]])
+        d, _ = tree.query(turned)
+        assert (d.max() < 1e-12 * r_out) == mapped, (deg, d.max())
 
 
 def test_ring_scene_has_exact_phase_areas_and_a_smooth_interface():
@@ -37,8 +59,9 @@ def test_ring_scene_has_exact_phase_areas_and_a_smooth_interface():
     assert np.sum(p.m[gas] / p.rho[gas]) == pytest.approx(math.pi * 0.25, rel=1e-12)
     assert np.sum(p.m[liq] / p.rho[liq]) == pytest.approx(math.pi * (2.25 - 0.25), rel=1e-12)
     r = np.hypot(p.x[:, 0], p.x[:, 1])
-    # the outer gas ring and the inner liquid ring sit dx/2 either side of R0 = 0.5
-    assert r[gas].max() == pytest.approx(0.475) and r[liq].min() == pytest.approx(0.525)
+    # the outer gas ring and the inner liquid ring sit half their spacings either side of
+    # R0 = 0.5: the liquid's dx, the gas disc's 0.5 / 10.5
+    assert r[gas].max() == pytest.approx(0.5 - 0.25 / 10.5) and r[liq].min() == pytest.approx(0.525)
 
 
 @pytest.mark.parametrize("shape", ['{ type = "box", lower = [0, 0], upper = [1, 1] }'])

@@ -69,8 +69,10 @@ class StepInfo:
 class Simulation:
     """Owned + ghost particles of this rank and everything a step needs."""
 
-    def __init__(self, cfg: Config, comm, petsc_args: list, parts=None, dec=None):
-        self.cfg, self.comm = cfg, comm
+    def __init__(self, cfg: Config, comm, petsc_args: list, parts=None, dec=None,
+                 progress=None):
+        # progress(t, duration, steps): called on every rank at each tenth of the settling
+        self.cfg, self.comm, self.progress = cfg, comm, progress
         sc = cfg.scene
         self.dim, self.dx = sc.dim, sc.dx
         self.kernel = get_kernel(sc.kernel, sc.dim)
@@ -169,6 +171,7 @@ class Simulation:
         parts = self.parts
         self.settling, steps, t = True, 0, 0.0
         tau = duration / 8.0
+        mark = 0.1 * duration
         while t < duration:
             if self.gas.calibrate_mass:     # the gas pressure held uniform while it settles
                 self._calibrate_gas_mass(sweeps=2, tol=0.0)
@@ -180,6 +183,9 @@ class Simulation:
             parts.v[:n][gas] *= math.exp(-info.dt / tau)
             self.halo.update(parts, ["v"])      # the ghosts' copies too (viscosity reads them)
             steps += 1
+            if self.progress is not None and t >= mark:
+                self.progress(t, duration, steps)
+                mark += 0.1 * duration
         self.settling = False
         parts.v[:] = 0.0
         self.step_no = 0

@@ -344,7 +344,7 @@ def run(cfg: Config, args, petsc_args: list, comm) -> int:
         _prepare_dir(cfg, out, comm, True)
     else:
         _prepare_dir(cfg, out, comm, False)
-        sim, meta = Simulation(cfg, comm, petsc_args), {}
+        sim, meta = Simulation(cfg, comm, petsc_args, progress=_settle_progress(comm, args)), {}
     stop = _Stop()          # after PETSc and MPI are up, so no library replaces the handlers
     loop = None
     try:
@@ -354,6 +354,23 @@ def run(cfg: Config, args, petsc_args: list, comm) -> int:
         stop.restore()
         if loop is not None:
             loop.close()
+
+
+def _settle_progress(comm, args):
+    """A progress line for each tenth of the settling before t = 0 (rank 0, unless --quiet)."""
+    if args.quiet or comm.rank != 0:
+        return None
+    t0, first = time.perf_counter(), [True]
+
+    def show(t: float, duration: float, steps: int) -> None:
+        wall = time.perf_counter() - t0
+        if first.pop() if first else False:
+            print(f"{args.scene}: settling the gas for {duration:g} time units before t = 0, "
+                  "the liquid held", flush=True)
+        print(f"settling {min(t, duration):8.4f}/{duration:g}  step {steps:6d}  "
+              f"{steps / wall:7.1f} steps/s  ETA {max(wall * (duration / t - 1), 0.0):6.0f} s",
+              flush=True)
+    return show
 
 
 def _loop(loop: Loop, sim, cfg: Config, args, petsc_args: list, out: Path, comm, stop,

@@ -102,26 +102,52 @@ def _in_polygon(v: np.ndarray, x: np.ndarray) -> np.ndarray:
     return res
 
 
+# every ring's point count is a multiple of this, so the packing has its 6-fold rotational
+# symmetry: with free counts (3, 9, 16, 22, ... in a disc) and every ring starting at angle 0,
+# the packing seeded the bubble's low shape modes, and modes 2 and 3 (capillary periods about
+# 29 and 14 at R = 0.5, S = 1, rho_L = 1000) rang up with the forcing of period 30: at 100:1,
+# dx 0.025, the interface roughness doubled near each maximum radius (0.037 -> 0.082 dx)
+RING_FOLD = 6
+
+
+def _ring_radii(r_inner: float, r_outer: float, dx: float) -> tuple[np.ndarray, float]:
+    """The rings' radii and their radial spacing ``dr`` (see :func:`rings`)."""
+    if r_inner == 0.0:
+        # a disc: a centre point and rings at k dr, (K + 1/2) dr = r_outer; rings at
+        # (k + 1/2) dr would put fewer than 6 points in the first
+        k = max(int(r_outer / dx + 1e-9), 0)     # 1e-9: 0.3/0.1 is 2.9999999999999996
+        dr = r_outer / (k + 0.5)
+        return dr * np.arange(k + 1), dr
+    nr = max(int(round((r_outer - r_inner) / dx)), 1)
+    dr = (r_outer - r_inner) / nr
+    return r_inner + (np.arange(nr) + 0.5) * dr, dr
+
+
 def rings(center, r_inner: float, r_outer: float, dx: float) -> tuple[np.ndarray, np.ndarray]:
     """Concentric rings filling ``r_inner <= r <= r_outer`` (2D): points and their areas.
 
-    Ring ``k`` sits at ``r_k = r_inner + (k + 1/2) dx`` with ``n_k = round(2 pi r_k / dx)``
-    points, every other ring turned by half a step (a staggered packing). Each point carries
-    the area ``2 pi r_k dx / n_k`` of its ring, so the areas add up to the shape's exactly and
-    the boundary circles are smooth: a lattice-filled circle's staircase puts its interface
-    rows up to ``dx/2`` off the circle (roughness 0.26 dx), which the curvature and the
-    interface rows' densities see. The number of rings is the nearest integer to
-    ``(r_outer - r_inner)/dx``, the radial spacing adjusted to fit.
+    An annulus has ring ``k`` at ``r_k = r_inner + (k + 1/2) dr``, ``dr`` the spacing nearest
+    ``dx`` that fits a whole number of rings; a disc has a centre point (area
+    ``pi (dr/2)^2``) and rings at ``r_k = k dr``, ``(K + 1/2) dr = r_outer``, ``dr <= dx``.
+    Ring ``k`` has ``n_k`` points, the multiple of ``RING_FOLD`` nearest ``2 pi r_k / dx``,
+    every other ring turned by half a step (a staggered packing with 6-fold symmetry). Each
+    point carries its ring's area ``2 pi r_k dr / n_k``, so the areas add up to the shape's
+    exactly and the boundary circles are smooth: a lattice-filled circle's staircase puts its
+    interface rows up to ``dx/2`` off the circle (roughness 0.26 dx), which the curvature and
+    the interface rows' densities see.
     """
-    nr = max(int(round((r_outer - r_inner) / dx)), 1)
-    dr = (r_outer - r_inner) / nr
+    radii, dr = _ring_radii(r_inner, r_outer, dx)
+    c = np.asarray(center, float)
     pts, area = [], []
-    for k in range(nr):
-        r = r_inner + (k + 0.5) * dr
-        n = max(int(round(2.0 * np.pi * r / dx)), 1)
+    for k, r in enumerate(radii):
+        if r == 0.0:
+            pts.append(c[None, :])
+            area.append(np.array([np.pi * (0.5 * dr) ** 2]))
+            continue
+        n = RING_FOLD * max(int(round(2.0 * np.pi * r / (RING_FOLD * dx))), 1)
         th = (np.arange(n) + 0.5 * (k % 2)) * (2.0 * np.pi / n)
-        pts.append(np.c_[r * np.cos(th), r * np.sin(th)] + np.asarray(center, float))
-        area.append(np.full(n, 2.0 * np.pi * r * dr / n if r > 0 else np.pi * dr * dr))
+        pts.append(np.c_[r * np.cos(th), r * np.sin(th)] + c)
+        area.append(np.full(n, 2.0 * np.pi * r * dr / n))
     return np.concatenate(pts), np.concatenate(area)
 
 
