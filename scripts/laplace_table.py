@@ -1,14 +1,18 @@
 """Young–Laplace study: a static bubble's P_B - P_inf against S/R, and its spurious velocities.
 
     python scripts/laplace_table.py [--dx 0.05] [--radii 0.25,0.5,1] [--ratios 10,1000]
-                                    [--models jump,csf,adami] [--t-end 10] [--set key=value ...]
+                                    [--models jump,csf,adami] [--t-end 20] [--set key=value ...]
 
 For each radius, density ratio and surface-tension model it builds `config/laplace_static.toml`
 with the bubble of radius R in a liquid ring out to R + 1, the gas at the Young–Laplace
 pressure `P_B0 = P_inf + S/R` (`c^2 = P_B0 / rho_g`), settles the gas for `max(4, 8 R/c)`
 before `t = 0` (the scene's `[time] settle`), runs it serially to `t_end`, and prints
 `(P_B - P_inf) R / S` averaged over the second half of the run, the bubble's radius change, and the
-largest liquid speed over `sqrt(S / (rho_L R))` at the end (the issue's bound is 1e-2).
+largest liquid speed over `sqrt(S / (rho_L R))` at the end and over the second half (the issue's
+bound is 1e-2 after the start-up transient). The default `t_end = 20`: the transient is the
+liquid's capillary waves of the packing's modes 6-12, whose viscous decay time
+`R^2 / (2 nu n^2)` is 3.5-14 at `R = 1`; at 1000:1, `R = 1`, the largest speed over each two time
+units reads 1.6e-2, 1.3e-2, 1.3e-2, 1.0e-2, 0.91e-2, 0.92e-2, 0.78e-2 from t = 0 to 14.
 """
 from __future__ import annotations
 
@@ -74,7 +78,7 @@ def main() -> None:
     ap.add_argument("--radii", default="0.25,0.5,1")
     ap.add_argument("--ratios", default="10,1000")
     ap.add_argument("--models", default="jump")
-    ap.add_argument("--t-end", type=float, default=10.0)
+    ap.add_argument("--t-end", type=float, default=20.0)
     ap.add_argument("--set", action="append", default=[])
     a = ap.parse_args()
     print("| model | ratio | R | R/dx | (P_B-P_inf) R/S | spread | dR/R | u_spur end | u_spur max (2nd half) | steps | wall s |")

@@ -112,9 +112,9 @@ def test_settling_holds_the_liquid_and_resets_the_clock():
 
 def test_settled_bubble_holds_still():
     """The static ring bubble (10:1, R = 0.5, dx 0.1) over its first 5 time units: settled, the
-    liquid's largest speed is 1.2 times 1e-2 sqrt(S / (rho_L R)) and P_B - P_inf stays within
-    1-2.6% of S/R; unsettled, the gas rows move into the gap between the two packings and the
-    speed is 2.2 times the bound (at dx 0.05: 0.85 against 2.9, scripts/laplace_table.py)."""
+    liquid's largest speed is 0.49 times 1e-2 sqrt(S / (rho_L R)) and P_B - P_inf stays within
+    -0.3% and +1.8% of S/R; unsettled, the gas rows move into the gap between the two packings
+    and the speed is 1.4 times the bound."""
     out = {}
     for settle in ("0", "4"):
         cfg = config.load(ROOT / "config" / "laplace_static.toml",
@@ -130,5 +130,5 @@ def test_settled_bubble_holds_still():
             R = math.sqrt(np.sum(sim.parts.m[:n][gas] / sim.parts.rho[:n][gas]) / math.pi)
             yl.append((np.mean(sim.parts.p[:n][gas]) - 20.0) * R)
         out[settle] = (vmax / (1e-2 * math.sqrt(1.0 / (1000.0 * 0.5))), np.array(yl))
-    assert out["4"][0] < 1.5 and out["4"][0] < 0.7 * out["0"][0], (out["4"][0], out["0"][0])
+    assert out["4"][0] < 1.0 and out["4"][0] < 0.5 * out["0"][0], (out["4"][0], out["0"][0])
     assert np.all(np.abs(out["4"][1] - 1.0) < 0.03)
