@@ -165,5 +165,7 @@ def test_circular_scenes_load_in_equilibrium(name):
     # P_B0 = rho_g c^2 = P_inf(0) + S/R0
     assert gas.rho * gas.c ** 2 == pytest.approx(cfg.ambient.p0 + 1.0 / 0.5, rel=1e-12)
     p = scene.build(cfg)
-    a_gas = np.count_nonzero(p.phase == GAS) * cfg.scene.dx ** 2
-    assert a_gas == pytest.approx(math.pi * 0.25, rel=2e-3)
+    gas_rows = p.phase == GAS
+    # the ring-filled bubble's area is exact (each point carries its ring's share), so R0 = 0.5
+    a_gas = float(np.sum(p.m[gas_rows] / p.rho[gas_rows]))
+    assert a_gas == pytest.approx(math.pi * 0.25, rel=1e-12)
