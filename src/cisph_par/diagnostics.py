@@ -85,9 +85,10 @@ def roughness(sim: Simulation, geom: PairGeom) -> float:
 
     At t = 0 (dx 0.1 and 0.05) the planar scenes read 0, the ring-filled circle of the
     circular scenes 0.016-0.03 after its settling (0 before; dx 0.1-0.025), and a
-    lattice-filled circle 0.23 and 0.26 (its staircase). A gas particle that sinks more than about 0.13 dx behind the row
-    facing the liquid leaves the interface set rather than adding to the deviation; a gas
-    particle deep in the liquid (see ``mixing``) is in the set and adds its full distance.
+    lattice-filled circle 0.23 and 0.26 (its staircase). A gas particle that sinks more than
+    about 0.13 dx behind the row facing the liquid leaves the interface set rather than
+    adding to the deviation; a gas particle deep in the liquid (see ``mixing``) is in the
+    set and adds its full distance.
     ``INTERFACE_GAP`` is calibrated on 2D lattices.
     """
     from mpi4py import MPI
