@@ -110,6 +110,28 @@ def test_settling_holds_the_liquid_and_resets_the_clock():
     assert np.max(np.abs(p / 22.0 - 1)) < 1e-6
 
 
+def test_settling_reports_progress_each_tenth(capsys):
+    """Simulation(progress=...) is called at each tenth of the settling, and the runner's
+    printer gives one header line, then a line per call (rank 0, not with --quiet)."""
+    import argparse
+    from cisph_par.runner import _settle_progress
+    calls = []
+    cfg = config.load(ROOT / "config" / "circular_rp_10.toml",
+                      ("scene.dx=0.1", "time.t_end=1", "time.settle=1.0") + RINGS)
+    sim = Simulation(cfg, MPI.COMM_SELF, [], progress=lambda t, d, k: calls.append((t, d, k)))
+    t = np.array([c[0] for c in calls])
+    assert 9 <= len(calls) <= 11 and np.all(np.diff(t) > 0) and t[-1] >= 1.0
+    assert calls[-1][2] == sim.settle_steps
+    args = argparse.Namespace(quiet=False, scene="config/circular_rp_10.toml")
+    show = _settle_progress(MPI.COMM_SELF, args)
+    show(0.1, 1.0, 5)
+    show(0.2, 1.0, 10)
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 3 and "settling the gas for 1 time units" in out[0]
+    assert out[1].startswith("settling") and out[2].startswith("settling")
+    assert _settle_progress(MPI.COMM_SELF, argparse.Namespace(quiet=True, scene="x")) is None
+
+
 def test_settled_bubble_holds_still():
     """The static ring bubble (10:1, R = 0.5, dx 0.1) over its first 5 time units: settled, the
     liquid's largest speed is 0.49 times 1e-2 sqrt(S / (rho_L R)) and P_B - P_inf stays within

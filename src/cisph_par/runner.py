@@ -360,11 +360,13 @@ def _settle_progress(comm, args):
     """A progress line for each tenth of the settling before t = 0 (rank 0, unless --quiet)."""
     if args.quiet or comm.rank != 0:
         return None
-    t0, first = time.perf_counter(), [True]
+    t0, header = time.perf_counter(), True
 
     def show(t: float, duration: float, steps: int) -> None:
+        nonlocal header
         wall = time.perf_counter() - t0
-        if first.pop() if first else False:
+        if header:
+            header = False
             print(f"{args.scene}: settling the gas for {duration:g} time units before t = 0, "
                   "the liquid held", flush=True)
         print(f"settling {min(t, duration):8.4f}/{duration:g}  step {steps:6d}  "
