@@ -31,9 +31,9 @@ import pytest
 @pytest.mark.parametrize("model,extra", [("jump", ()), ("adami", ("solver.interface_row=seen",))])
 def test_model_holds_the_laplace_pressure(model, extra):
     """R = 0.5 at dx 0.1 (5 spacings), 10:1, t in [3, 5], the scene's rings and settled gas:
-    jump 1.014 S/R with the scene's interface_row = "bulk"; adami 1.002 with "seen" (0.955
+    jump 1.013 S/R with the scene's interface_row = "bulk"; adami 0.999 with "seen" (0.959
     with "bulk", whose band values are made for the jump). On the lattice-filled circle they
-    read 0.981 and 0.977; at dx 0.05 adami reads 0.82 (README)."""
+    read 0.981 and 0.977; at dx 0.05 adami reads 0.83 (README)."""
     r = run(model, extra=extra)
     late = r[r[:, 0] > 3.0]
     assert abs(np.mean(late[:, 2]) - 1.0) < 0.03
@@ -41,7 +41,7 @@ def test_model_holds_the_laplace_pressure(model, extra):
 
 
 def test_csf_runs_and_its_deficit_is_known():
-    """The paper's CSF body force at 10:1 holds only 0.52 S/R here (0.81 with the penalty
+    """The paper's CSF body force at 10:1 holds only 0.51 S/R here (0.81 with the penalty
     boundary, on the lattice-filled circle): the README's surface-tension section. This pins
     the behaviour, not a target."""
     r = run("csf")
