@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from cisph_par import GAS, LIQUID, config, scene
+from cisph_par import GAS, LIQUID, analysis, config, scene
 from cisph_par.errors import InputError
 from cisph_par.integrator import Simulation
 
@@ -42,14 +42,28 @@ def test_rings_fill_the_area_exactly_and_evenly(r_in, r_out, dx):
 def test_rings_have_six_fold_symmetry(r_in, r_out, dx):
     """A turn by 60 degrees maps the packing onto itself (so it seeds no shape mode below 6),
     and by 30 degrees does not (it is not finer than 6-fold by accident)."""
-    from scipy.spatial import cKDTree
     pts, _ = scene.rings((0.0, 0.0), r_in, r_out, dx)
-    tree = cKDTree(pts)
-    for deg, mapped in ((60.0, True), (30.0, False)):
-        a = math.radians(deg)
-        turned = pts @ np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]])
-        d, _ = tree.query(turned)
-        assert (d.max() < 1e-12 * r_out) == mapped, (deg, d.max())
+    assert np.all(analysis.rotation_partner(pts, 6, tol=1e-12) >= 0)
+    assert not np.all(analysis.rotation_partner(pts, 12, tol=1e-12) >= 0)
+
+
+def test_asymmetry_is_zero_for_a_symmetric_state_and_finds_a_broken_one():
+    """``analysis.asymmetry`` (scripts/symmetry.py): a swirling, expanding flow on the 6-fold
+    packing keeps its symmetry to round-off; moving and kicking one particle shows up at that
+    particle and at the one whose image it is, and nowhere else."""
+    pts, _ = scene.rings((0.0, 0.0), 0.0, 0.5, 0.05)
+    partner = analysis.rotation_partner(pts, 6)
+    v = 0.3 * pts + 0.7 * np.stack([-pts[:, 1], pts[:, 0]], axis=1)    # expansion + rotation
+    x = 1.1 * pts
+    ax, av = analysis.asymmetry(x, v, partner, 6)
+    assert ax.max() < 1e-14 and av.max() < 1e-14
+    k = 17
+    x[k] += (1e-3, 0.0)
+    v[k] += (0.0, 2e-3)
+    ax, av = analysis.asymmetry(x, v, partner, 6)
+    hit = {k, int(np.flatnonzero(partner == k)[0])}
+    assert set(np.flatnonzero(ax > 1e-12)) == hit and set(np.flatnonzero(av > 1e-12)) == hit
+    assert ax[k] == pytest.approx(1e-3, rel=1e-9) and av[k] == pytest.approx(2e-3, rel=1e-9)
 
 
 def test_ring_scene_has_exact_phase_areas_and_a_smooth_interface():

@@ -196,3 +196,35 @@ def plot_fig3(path: str, spectra: Iterable[tuple[str, np.ndarray, np.ndarray]],
         ax.set_title(title)
     fig.tight_layout()
     _save(fig, path)
+
+
+def _turn(fold: int) -> np.ndarray:
+    c, s = math.cos(2 * math.pi / fold), math.sin(2 * math.pi / fold)
+    return np.array([[c, -s], [s, c]])
+
+
+def rotation_partner(x0: np.ndarray, fold: int, center=(0.0, 0.0),
+                     tol: float = 1e-6) -> np.ndarray:
+    """For each 2D point of ``x0``, the index of the point at its image under a turn by
+    ``2 pi / fold`` about ``center`` (-1 where there is none within ``tol``): the map by which
+    :func:`asymmetry` compares a run with its own symmetric image."""
+    from scipy.spatial import cKDTree
+    c = np.asarray(center, dtype=float)
+    d, j = cKDTree(x0[:, :2] - c).query((x0[:, :2] - c) @ _turn(fold).T)
+    return np.where(d < tol, j, -1)
+
+
+def asymmetry(x: np.ndarray, v: np.ndarray, partner: np.ndarray, fold: int,
+              center=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    """Per point ``a`` with a partner ``b`` (:func:`rotation_partner`, rows in the same order as
+    then, e.g. sorted by global id): ``|T(x_a - c) - (x_b - c)|`` and ``|T v_a - v_b|``, ``T``
+    the turn. Both are zero while a run keeps its packing's symmetry; round-off puts them near
+    1e-10, and their growth shows when and where an instability breaks it. NaN without a
+    partner."""
+    T = _turn(fold)
+    c = np.asarray(center, dtype=float)
+    ok = partner >= 0
+    b = np.where(ok, partner, 0)
+    dx = np.linalg.norm((x[:, :2] - c) @ T.T - (x[b, :2] - c), axis=1)
+    dv = np.linalg.norm(v[:, :2] @ T.T - v[b, :2], axis=1)
+    return np.where(ok, dx, np.nan), np.where(ok, dv, np.nan)
