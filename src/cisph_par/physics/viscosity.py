@@ -14,8 +14,12 @@ def viscous_accel(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarr
     ``nu_pair`` (see :func:`pair_viscosity`) is the liquid's ``nu`` between liquid particles,
     the gas's between gas and gas or wall (walls at rest), and 0 across the interface. The
     liquid's small ``nu`` damps its odd-even mode (DESIGN.md); the gas's damps lattice noise.
-    Both vanish on a linear velocity field, so neither touches the rigid slab nor the bubble's
-    uniform compression, and the Rayleigh–Plesset dynamics are those of the inviscid paper.
+    Both vanish on a linear velocity field over a full support, so neither touches the rigid
+    slab nor the bulk of a uniform compression, and the Rayleigh–Plesset dynamics are those of
+    the inviscid paper. The rows next to another phase sum over their own phase only, and there
+    a linear field leaves a force: on the circular bubble's compression (``R'/R = -0.012``) the
+    outer gas rows are pushed outward by 1.2e-2 at gas ``nu`` 5e-2 (``dx`` 0.05 and 0.025),
+    against 1e-5 in the bulk (README, the circular bubble against RP).
     """
     coef = 2.0 * nu_pair * vol[g.j] * g.F
     return g.sum(coef[:, None] * (v[g.i] - v[g.j])) / np.reshape(moment, (-1, 1))
