@@ -49,7 +49,7 @@ def main(argv: list) -> int:
     dx = config.load(run / "scene.toml").scene.dx
     with h5py.File(run / "fields.h5", "r") as f:
         keys = _outputs(f)
-        x0, _, phase = _read(f[keys[0]])
+        x0 = _read(f[keys[0]])[0]
         partner = rotation_partner(x0, args.fold, args.center, tol=1e-6 * dx)
         print(f"{run}: {np.mean(partner >= 0):.0%} of {len(x0)} particles have a partner "
               f"under a {360 / args.fold:g}-degree turn")
