@@ -51,7 +51,8 @@ def test_later_region_cuts_earlier_and_linear_velocity():
          "domain": {"lower": [0, 0], "upper": [2, 2]},
          "region": [{"phase": "liquid", "shape": {"type": "box", "lower": [0, 0], "upper": [2, 2]},
                      "velocity_gradient": [[1.0, 0.0], [0.0, -1.0]]},
-                    {"phase": "gas", "shape": {"type": "circle", "center": [1, 1], "radius": 0.5}}],
+                    {"phase": "gas", "lattice": "square",
+                     "shape": {"type": "circle", "center": [1, 1], "radius": 0.5}}],
          "phase": {"liquid": {"model": "incompressible", "rho": 1000.0},
                    "gas": {"model": "isothermal", "rho": 1.0, "c": 4.0}},
          "ambient": {"p0": 20.0}, "time": {"t_end": 1.0}}

@@ -19,7 +19,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cisph_par import config
+from cisph_par import config, config_text
 from cisph_par.cli import main
 from cisph_par.errors import InputError
 
@@ -30,7 +30,7 @@ PLANAR = ROOT / "config" / "planar_rp_1000.toml"
 def _base() -> dict:
     """The planar scene with every optional section and key filled in (still valid)."""
     raw = tomllib.loads(PLANAR.read_text())
-    raw["scene"]["kernel_correction"] = False
+    raw["scene"]["method"] = "ci-sph"
     raw["region"][1]["velocity"] = [0.0, 0.0]
     raw["wall"][0]["lattice"] = "square"
     raw["time"].update(dt_max=1.0, dt_min=1e-9)
@@ -254,7 +254,7 @@ def _literal(v) -> str:
         return "[" + ", ".join(_literal(x) for x in v) + "]"
     if isinstance(v, dict):
         return "{" + ", ".join(f"{_literal(str(k))} = {_literal(x)}" for k, x in v.items()) + "}"
-    return config._toml_value(v)
+    return config_text._toml_value(v)
 
 
 @st.composite

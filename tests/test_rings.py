@@ -85,9 +85,8 @@ def test_rings_refuse_other_shapes(shape, tmp_path):
                         f"shape = {shape}")
     f = tmp_path / "s.toml"
     f.write_text(text)
-    cfg = config.load(f, ("region.1.lattice=rings",))
-    with pytest.raises(InputError, match="rings"):
-        scene.build(cfg)
+    with pytest.raises(InputError, match="rings"):      # refused when the scene is read
+        scene.build(config.load(f, ("region.1.lattice=rings",)))
 
 
 def _sim(*sets):

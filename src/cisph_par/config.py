@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, Callable, Optional
 
 from .errors import InputError
+from .config_text import apply_override, dumps, parse_value  # noqa: F401 (public here too)
 
 KERNELS = ("wendland_c2", "cubic", "quintic")
 PHASE_MODELS = {"liquid": ("incompressible",), "gas": ("isothermal",)}
@@ -27,7 +28,30 @@ SHAPE_KEYS = {
     "shell": ("center", "r_inner", "r_outer"),
     "polygon": ("file",),
 }
-LATTICES = ("square", "staggered", "rings")
+LATTICES = ("auto", "square", "staggered", "rings")
+
+# The defaults each method gives the keys a scene leaves out. "ci-sph" is the method the
+# validation found best (docs/method.md, docs/validation.md); "paper" is the method as printed
+# in Nair & Tomar (2019), kept for comparison: penalty boundary, CSF surface tension, summation
+# density with the scene's kernel, no relaxation, an inviscid gas, square lattices.
+METHODS = {
+    "ci-sph": {"boundary": "ghost", "interface_row": "bulk", "relaxation_time": 1.0,
+               "st_model": "jump", "gas_nu": 1e-2, "calibrate_mass": True,
+               "density_kernel": "quintic", "lattice": "auto"},
+    "paper": {"boundary": "penalty", "interface_row": "seen", "relaxation_time": math.inf,
+              "st_model": "csf", "gas_nu": 0.0, "calibrate_mass": False,
+              "density_kernel": "scene", "lattice": "square"},
+}
+
+
+def auto_lattice(phase: str, shape_type: str, dim: int) -> str:
+    """The lattice ``lattice = "auto"`` picks: concentric rings for a 2D circle or annulus (smooth
+    boundary circles, each point its exact share of the area), staggered for any other gas
+    shape (a square gas lattice is unstable under the symmetric eq. 1 at h = 1.3 dx), square
+    otherwise (the liquid's boundary tables are made on it)."""
+    if dim == 2 and shape_type in ("circle", "annulus"):
+        return "rings"
+    return "staggered" if phase == "gas" else "square"
 
 
 @dataclass(frozen=True)
@@ -49,7 +73,7 @@ class SceneSec:
     dx: float
     kernel: str = "wendland_c2"
     h_factor: float = 1.3
-    kernel_correction: bool = False
+    method: str = "ci-sph"
 
 
 @dataclass(frozen=True)
@@ -65,7 +89,7 @@ class Region:
     shape: Shape
     velocity: tuple
     velocity_gradient: Optional[tuple] = None   # G (dim x dim), u = G x
-    lattice: str = "square"
+    lattice: str = "square"     # resolved: never "auto" here (auto_lattice)
 
 
 @dataclass(frozen=True)
@@ -82,7 +106,7 @@ class Phase:
     c: Optional[float] = None
     nu: float = 0.0
     density_kernel: str = "quintic"    # gas only: the summation's kernel, or "scene"
-    calibrate_mass: bool = False        # gas only: masses that make the initial density rho
+    calibrate_mass: bool = True         # gas only: masses that make the initial density rho
 
 
 @dataclass(frozen=True)
@@ -109,6 +133,7 @@ class Reference:
     R_inf: Optional[float] = None
     P_B0: Optional[float] = None
     window: Optional[tuple] = None
+    tolerance: Optional[float] = None   # run/validate exit 4 when e_R or e_P exceeds it
 
 
 @dataclass(frozen=True)
@@ -118,9 +143,9 @@ class Solver:
     rtol: float = 1e-8
     atol: float = 1e-50
     max_it: int = 1000
-    relaxation_time: float = math.inf    # number-density relaxation of the liquid (off)
+    relaxation_time: float = 1.0         # number-density relaxation of the liquid
     boundary: str = "ghost"              # liquid boundary values: "ghost" or "penalty"
-    interface_row: str = "seen"          # ghost: the gas interface row's pressure replaced
+    interface_row: str = "bulk"          # ghost: the gas interface row's pressure replaced
                                          # in what the liquid sees ("seen"), in every use
                                          # ("pressure"), or that and the liquid sees the
                                          # band next to it at the bulk's pressure ("bulk")
@@ -129,7 +154,7 @@ class Solver:
 @dataclass(frozen=True)
 class SurfaceTension:
     sigma: float
-    model: str = "csf"
+    model: str = "jump"
     # the |n|-weighted average of the curvature (surface_tension.smooth_curvature); "auto":
     # on for the body-force models, off for "jump", which carries each row's own estimate to
     # the interface point (smoothing first centres it there already: 2-5% low on rings)
@@ -324,7 +349,7 @@ def _scene(raw: dict, base: Path) -> tuple:
         kernel=s.take("kernel", _str, "wendland_c2", _one_of(KERNELS)),
         h_factor=s.take("h_factor", _float, 1.3,
                         lambda v: None if 0.5 <= v <= 4 else "must lie in [0.5, 4]"),
-        kernel_correction=s.take("kernel_correction", _bool, False))
+        method=s.take("method", _str, "ci-sph", _one_of(tuple(METHODS))))
     s.done()
     dim = scene.dim
     d = _Table(raw["domain"] if "domain" in raw else _missing("domain"), "domain")
@@ -356,7 +381,7 @@ def _missing(key: str):
     raise InputError(f"{key}: required table is missing")
 
 
-def _phases(raw: dict) -> dict:
+def _phases(raw: dict, preset: dict) -> dict:
     if "phase" not in raw:
         _missing("phase")
     tab = _Table(raw["phase"], "phase")
@@ -369,17 +394,19 @@ def _phases(raw: dict) -> dict:
         model = p.take("model", _str, check=_one_of(PHASE_MODELS[name]))
         rho = p.take("rho", _float, check=_positive)
         c = p.take("c", _float, check=_positive) if model == "isothermal" else None
-        nu = p.take("nu", _float, 0.0, _nonneg)
-        dk = p.take("density_kernel", _str, "quintic",
+        nu = p.take("nu", _float, preset["gas_nu"] if name == "gas" else 0.0, _nonneg)
+        dk = p.take("density_kernel", _str, preset["density_kernel"],
                     _one_of(("quintic", "wendland_c2", "cubic", "scene"))) if name == "gas" \
             else "scene"
-        cal = p.take("calibrate_mass", _bool, False) if name == "gas" else False
+        cal = p.take("calibrate_mass", _bool, preset["calibrate_mass"]) if name == "gas" \
+            else False
         p.done()
         out[name] = Phase(name, model, rho, c, nu, dk, cal)
     return out
 
 
-def _regions(raw: dict, dim: int, domain: Domain, phases: dict, base: Path) -> tuple:
+def _regions(raw: dict, dim: int, domain: Domain, phases: dict, base: Path,
+             preset: dict) -> tuple:
     items = raw.get("region", [])
     if not isinstance(items, list):
         raise InputError("region: must be an array of tables ([[region]])")
@@ -391,8 +418,13 @@ def _regions(raw: dict, dim: int, domain: Domain, phases: dict, base: Path) -> t
         shape = _shape(t.take("shape", lambda v, n: v), f"{path}.shape", dim, base)
         vel = t.take("velocity", _vec(dim), (0.0,) * dim)
         grad = t.take("velocity_gradient", _vec(dim, _vec(dim)), None)
-        lattice = t.take("lattice", _str, "square", _one_of(LATTICES))
+        lattice = t.take("lattice", _str, preset["lattice"], _one_of(LATTICES))
         t.done()
+        if lattice == "auto":
+            lattice = auto_lattice(phase, shape.type, dim)
+        if lattice == "rings" and shape.type not in ("circle", "annulus"):
+            raise InputError(f"{path}.lattice: 'rings' fills a 2D circle or annulus only, "
+                             f"not a {shape.type}")
         lo, up = shape_bounds(shape, dim)
         eps = 1e-9 * max(abs(u - l) for l, u in zip(domain.lower, domain.upper))
         if any(a < dl - eps or b > du + eps
@@ -413,7 +445,10 @@ def _walls(raw: dict, dim: int, base: Path) -> tuple:
         shape = _shape(t.take("shape", lambda v, n: v), f"wall[{k}].shape", dim, base)
         lattice = t.take("lattice", _str, "square", _one_of(LATTICES))
         t.done()
-        out.append(Wall(shape, lattice))
+        if lattice == "rings" and shape.type not in ("circle", "annulus"):
+            raise InputError(f"wall[{k}].lattice: 'rings' fills a 2D circle or annulus only, "
+                             f"not a {shape.type}")
+        out.append(Wall(shape, "square" if lattice == "auto" else lattice))
     return tuple(out)
 
 
@@ -436,7 +471,7 @@ def _window(v: Any, name: str) -> tuple:
     return w
 
 
-def _optional_sections(raw: dict, dim: int) -> dict:
+def _optional_sections(raw: dict, dim: int, preset: dict) -> dict:
     amb = _section(raw, "ambient", Ambient, {
         "p0": (_float, ..., None), "amplitude": (_float, 0.0, None),
         "period": (_float_or_inf, math.inf, _positive)}, required=True)
@@ -449,7 +484,9 @@ def _optional_sections(raw: dict, dim: int) -> dict:
     ref = _section(raw, "reference", Reference, {
         "model": (_str, "none", _one_of(REFERENCE_MODELS)), "R0": (_float, None, _positive),
         "R_inf": (_float, None, _positive), "P_B0": (_float, None, _positive),
-        "window": (_window, None, None)}) or Reference()
+        "window": (_window, None, None), "tolerance": (_float, None, _positive)}) or Reference()
+    if ref.tolerance is not None and ref.model == "none":
+        raise InputError("reference.tolerance: needs a reference.model")
     if ref.model != "none" and ref.R0 is None:
         raise InputError("reference.R0: required when reference.model is not 'none'")
     if ref.model in ("rp_planar", "rp_circular", "rp_spherical_shell") and ref.R_inf is None:
@@ -458,11 +495,13 @@ def _optional_sections(raw: dict, dim: int) -> dict:
         "ksp_type": (_str, "bcgs", None), "pc_type": (_str, "gamg", None),
         "rtol": (_float, 1e-8, _positive), "atol": (_float, 1e-50, _positive),
         "max_it": (_int, 1000, _positive),
-        "relaxation_time": (_float_or_inf, math.inf, _positive),
-        "boundary": (_str, "ghost", _one_of(("ghost", "penalty"))),
-        "interface_row": (_str, "seen", _one_of(("seen", "pressure", "bulk")))}) or Solver()
+        "relaxation_time": (_float_or_inf, preset["relaxation_time"], _positive),
+        "boundary": (_str, preset["boundary"], _one_of(("ghost", "penalty"))),
+        "interface_row": (_str, preset["interface_row"], _one_of(("seen", "pressure", "bulk")))})
+    solver = solver or Solver(relaxation_time=preset["relaxation_time"],
+                              boundary=preset["boundary"], interface_row=preset["interface_row"])
     st = _section(raw, "surface_tension", SurfaceTension, {
-        "sigma": (_float, ..., _nonneg), "model": (_str, "csf", _one_of(("csf", "adami", "jump"))),
+        "sigma": (_float, ..., _nonneg), "model": (_str, preset["st_model"], _one_of(("csf", "adami", "jump"))),
         "smooth": (_str, "auto", _one_of(("auto", "on", "off")))})
     out = _section(raw, "output", Output, {
         "fields": (lambda v, n: tuple(_str(x, f"{n}[{k}]") for k, x in enumerate(
@@ -496,8 +535,9 @@ def from_dict(raw: dict, source: str = "<memory>", base: Path = Path(".")) -> Co
         if key not in TOP_KEYS:
             raise InputError(f"{key}: unknown key (top level)")
     scene, domain = _scene(raw, base)
-    phases = _phases(raw)
-    regions = _regions(raw, scene.dim, domain, phases, base)
+    preset = METHODS[scene.method]
+    phases = _phases(raw, preset)
+    regions = _regions(raw, scene.dim, domain, phases, base, preset)
     if not regions:
         raise InputError("region: the scene has no regions, so no particles")
     walls = _walls(raw, scene.dim, base)
@@ -512,50 +552,9 @@ def from_dict(raw: dict, source: str = "<memory>", base: Path = Path(".")) -> Co
     for name in used:
         if name not in phases:
             raise InputError(f"phase.{name}: a region uses phase '{name}' but it is not defined")
-    rest = _optional_sections(raw, scene.dim)
+    rest = _optional_sections(raw, scene.dim, preset)
     return Config(scene=scene, domain=domain, regions=regions, walls=walls, phases=phases,
                   source=source, raw=raw, **rest)
-
-
-# ----------------------------------------------------------------------------- overrides
-def parse_value(text: str) -> Any:
-    """A ``--set`` value: a TOML literal (``0.1``, ``true``, ``[0, 1]``, ``"a"``) or a bare string."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-    except RecursionError:
-        raise InputError(f"--set: value nested too deeply ({_show(text)})") from None
-
-
-def apply_override(raw: dict, assignment: str) -> None:
-    """Apply ``key.sub=value`` to a raw table in place; ``region.1.phase=gas`` indexes arrays."""
-    if "=" not in assignment:
-        raise InputError(f"--set {assignment}: must be key=value")
-    key, text = assignment.split("=", 1)
-    parts = [p for p in key.strip().split(".")]
-    if not parts or any(not p for p in parts):
-        raise InputError(f"--set {assignment}: bad key '{key}'")
-    node: Any = raw
-    for k, part in enumerate(parts[:-1]):
-        name = ".".join(parts[:k + 1])
-        if isinstance(node, list):
-            if not part.isdecimal() or int(part) >= len(node):
-                raise InputError(f"--set {key}: '{name}' is not an index of the array")
-            node = node[int(part)]
-        elif isinstance(node, dict):
-            node = node.setdefault(part, {})
-        else:
-            raise InputError(f"--set {key}: '{'.'.join(parts[:k])}' is not a table")
-    last = parts[-1]
-    if isinstance(node, list):
-        if not last.isdecimal() or int(last) >= len(node):
-            raise InputError(f"--set {key}: '{last}' is not an index of the array")
-        node[int(last)] = parse_value(text.strip())
-    elif isinstance(node, dict):
-        node[last] = parse_value(text.strip())
-    else:
-        raise InputError(f"--set {key}: '{'.'.join(parts[:-1])}' is not a table")
 
 
 def load(path: str | Path, overrides: tuple = ()) -> Config:
@@ -574,43 +573,3 @@ def load(path: str | Path, overrides: tuple = ()) -> Config:
     for a in overrides:
         apply_override(raw, a)
     return from_dict(raw, source=str(p), base=p.parent)
-
-
-# ----------------------------------------------------------------------------- writing
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return "inf" if v == math.inf else repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def dumps(raw: dict) -> str:
-    """The raw scene table (after ``--set``) as TOML text, so a run directory holds the scene
-    exactly as it ran; reading it back gives the same :class:`Config`."""
-    lines: list = []
-    for key, val in raw.items():
-        if isinstance(val, dict):
-            lines.append(f"[{key}]" if not any(isinstance(x, dict) for x in val.values()) else "")
-            flat = {k: x for k, x in val.items() if not isinstance(x, dict)}
-            if lines[-1] == "" and flat:
-                lines[-1] = f"[{key}]"
-            lines += [f"{k} = {_toml_value(x)}" for k, x in flat.items()]
-            for k, x in val.items():
-                if isinstance(x, dict):
-                    lines.append(f"[{key}.{k}]")
-                    lines += [f"{kk} = {_toml_value(xx)}" for kk, xx in x.items()]
-        elif isinstance(val, list) and val and all(isinstance(x, dict) for x in val):
-            for item in val:
-                lines.append(f"[[{key}]]")
-                lines += [f"{k} = {_toml_value(x)}" for k, x in item.items()]
-        else:
-            lines.insert(0, f"{key} = {_toml_value(val)}")
-        lines.append("")
-    return "\n".join(lines)

@@ -1,16 +1,22 @@
-"""The CI-SPH time step (DESIGN.md, "One step"), and its time-step control.
+"""The CI-SPH time step: a fixed pipeline over the scene's models, and its time-step control.
 
-Data flows one way through a step::
+Data flows one way through a step (docs/method.md, "Where each part of a step lives")::
 
-    neighbours (Verlet list, rebuilt when a particle moved half the skin: migration, halo)
-    -> gas density and p = rho c^2 (eq. 5) -> wall pressure
-    -> liquid predictor u* (viscosity, body force)
-    -> PPE (eqs. 3-4) for the owned liquid rows, gas as Dirichlet values, P_inf at the surface
+    geometry of the pairs (Verlet list, rebuilt when a particle moved half the skin)
+    -> state     (gas law eq. 5, interface row, wall pressure)          models' ``state``
+    -> explicit accelerations from u^n (viscosity, gravity, CSF)          models' ``accel``
+    -> boundary values (what the liquid sees of the gas, the jump,
+       the ghost weights)                                                  models' ``boundary``
+    -> projection: u*, the PPE (eqs. 3-4) with the relaxation target      models' ``target``
     -> pressure accelerations (eq. 1 gas, eq. 6 liquid) -> u^{n+1}, x^{n+1}
+    -> after the update (shifting)                                        models' ``after``
 
-The neighbour list is built with a skin (``rc + skin``) and kept while every particle has
-moved less than half the skin; in between, only positions and the fields a step needs travel
-to the ghosts. Kernel values beyond ``rc`` are zero, so the padded list gives the same sums.
+Which models a scene has comes from the table of phase pairs and its sections
+(:func:`cisph_par.physics.phases.build_models`); a model a scene does not use is not built,
+and a hook a model does not have is not called. The neighbour list is built with a skin
+(``rc + skin``) and kept while every particle has moved less than half the skin; in between,
+only positions and the fields a step needs travel to the ghosts. Kernel values beyond ``rc``
+are zero, so the padded list gives the same sums.
 """
 from __future__ import annotations
 
@@ -27,36 +33,15 @@ from .kernels import get_kernel
 from .neighbors import build_pairs
 from .parallel import build_halo, distribute, migrate
 from .physics import PairGeom, make_geom
-from .physics.boundary import (boundary_tables, curvature_at_interface, interface_average,
-                               bulk_gas_pressure, interface_distance, interface_gas_pressure,
-                               liquid_boundary)
-from .physics.gas import density_kernel, gas_density, isothermal_pressure
+from .physics.ambient import ambient_from_config
+from .physics.boundary import boundary_tables
+from .physics.model import HOOKS, StepState, overrides
+from .physics.phases import build_models, check_pairs
+from .physics.ppe_rows import assemble_rows
 from .physics.pressure import pressure_accel
-from .physics.shifting import shift_displacement
-from .physics.surface_tension import adami_accel, capillary_dt, csf_accel
-from .physics.ppe_rows import assemble_rows, density_relaxation, liquid_number_density
-from .physics.viscosity import pair_viscosity, viscous_accel
-from .physics.walls import wall_pressure
-from .rp import AmbientPressure
-from .scene import build, lattice
+from .scene import build, lattice_constants  # noqa: F401 (lattice_constants: public here too)
 
 HALO_FIELDS = ("x", "v", "m", "rho", "p", "phase", "gid")
-
-
-def lattice_constants(kernel, h: float, dx: float, dim: int, kind: str) -> dict:
-    """Full-support lattice sums: moment ``m``, ``g_full = sum V |F|``, ``sigma0 = sum V W``."""
-    rc = kernel.support * h
-    k = int(math.ceil(rc / dx)) + 2
-    pts = lattice([-k * dx] * dim, [k * dx] * dim, dx, kind, origin=[-k * dx] * dim)
-    centre = pts[np.argmin(np.sum(pts ** 2, axis=1))]
-    rij = centre - pts
-    r = np.sqrt(np.sum(rij ** 2, axis=1))
-    w, dw = kernel.w_dwdr(r, h)
-    vol = dx ** dim
-    nz = r > 0
-    F = dw[nz] * r[nz] / (r[nz] ** 2 + (0.01 * h) ** 2)
-    return {"moment": float(-np.sum(vol * r[nz] * dw[nz]) / dim),
-            "g_full": float(np.sum(vol * np.abs(F))), "sigma0": float(vol * np.sum(w))}
 
 
 @dataclass
@@ -67,7 +52,7 @@ class StepInfo:
 
 
 class Simulation:
-    """Owned + ghost particles of this rank and everything a step needs."""
+    """Owned + ghost particles of this rank, the scene's models, and the step over them."""
 
     def __init__(self, cfg: Config, comm, petsc_args: list, parts=None, dec=None,
                  progress=None):
@@ -79,42 +64,34 @@ class Simulation:
         self.h = sc.h_factor * sc.dx
         self.rc = self.kernel.support * self.h
         self.skin = 0.1 * self.rc
-        self.p_inf = AmbientPressure(cfg.ambient.p0, cfg.ambient.amplitude, cfg.ambient.period)
-        self.liq = cfg.phases.get("liquid")
-        self.gas = cfg.phases.get("gas")
-        gas_kind = next((r.lattice for r in cfg.regions if r.phase == "gas"), "square")
-        gas_kind = "staggered" if gas_kind == "rings" else gas_kind   # rings pack staggered
-        self.lc_liq = lattice_constants(self.kernel, self.h, self.dx, self.dim, "square")
-        self.lc_gas = lattice_constants(self.kernel, self.h, self.dx, self.dim, gas_kind)
-        self.rho_kernel = None          # the gas's density kernel, when it is not the scene's
-        if self.gas is not None and self.gas.density_kernel != "scene":
-            k, h = density_kernel(self.gas.density_kernel, self.dim, self.rc)
-            self.rho_kernel = (k, h, float(k.w(0.0, h)),
-                               lattice_constants(k, h, self.dx, self.dim, gas_kind)["sigma0"])
         self.w0 = float(self.kernel.w(0.0, self.h))
-        self.tables = None              # ghost-fluid boundary values (solver.boundary = "ghost")
-        if cfg.solver.boundary == "ghost" and self.liq is not None:
-            self.tables = boundary_tables(self.kernel, self.h, self.dx, self.dim)
-        self.gravity = np.asarray(cfg.physics.gravity) if cfg.physics.gravity else None
-        self.cfg_nu = [ph.nu for ph in cfg.phases.values()]   # no viscosity: no viscous pass
-        st = cfg.surface_tension
-        self.st = st if st is not None and st.sigma > 0 and self.liq and self.gas else None
-        self.jump = None                # sigma kappa per particle, for the ``jump`` model
+        self.p_inf = ambient_from_config(cfg.ambient)
+        self.liq = cfg.phases.get("liquid")
+        gas_kind = next((r.lattice for r in cfg.regions if r.phase == "gas"), "staggered")
+        self.gas_lattice = "staggered" if gas_kind == "rings" else gas_kind  # rings pack so
+        self.lc_liq = lattice_constants(self.kernel, self.h, self.dx, self.dim, "square")
+        self.lc_gas = lattice_constants(self.kernel, self.h, self.dx, self.dim, self.gas_lattice)
+        # the liquid's flat-boundary tables (ghost boundary values), shared by its models
+        self.tables = (boundary_tables(self.kernel, self.h, self.dx, self.dim)
+                       if cfg.solver.boundary == "ghost" and self.liq is not None else None)
+        self.models = build_models(cfg)
+        self.hooks = {k: [m for m in self.models if overrides(m, k)] for k in HOOKS}
+        self.gas_law = next((m for m in self.models if m.name == "gas law"), None)
         if parts is None:
             parts, dec = distribute(build(cfg), comm, cfg)
         self.parts, self.dec = parts, dec
+        # a model whose fields a restart brings keeps them; the others start afresh
+        fresh = [m for m in self.models if not any(f[0] in parts.f for f in m.fields)]
         for name, vec in (("ustar", True), ("row", False)):
             parts.add_field(name, np.float64 if vec else np.int64, vec)
-        if self.tables is not None:     # the gas pressure the liquid sees (ghost boundary)
-            parts.add_field("p_seen")
-        if self.st is not None or cfg.shifting is not None or self.tables is not None:
-            # scratch fields for the exchanges of surface tension, shifting and the bulk band
-            parts.add_field("st_vec", np.float64, True)
-            parts.add_field("st_scal", np.float64, False)
-        self.tau = cfg.solver.relaxation_time
-        fresh = "sigma_ref" not in parts.f      # a restart brings each particle's own reference
-        if math.isfinite(self.tau):
-            parts.add_field("sigma_ref")
+        # scratch fields of :meth:`exchange` (surface tension, shifting, the bulk band)
+        parts.add_field("st_vec", np.float64, True)
+        parts.add_field("st_scal", np.float64, False)
+        for m in self.models:
+            for name, dtype, vec in m.fields:
+                if name not in parts.f:     # a restart brings a model's own fields
+                    parts.add_field(name, dtype, vec)
+            m.setup(self)
         self.t, self.step_no, self.pattern = 0.0, 0, 0
         self.t_stop = math.inf          # the runner sets the next output time
         # wall seconds per part of the step, for the step benchmark and summary.json
@@ -126,38 +103,21 @@ class Simulation:
             self.ppe = PPESolver(comm, cfg.solver, petsc_args)
         self.rebuild()
         self.settling, self.settle_steps = False, 0
-        start = not self.comm.allreduce(bool(np.any(parts.p[:parts.n_owned])))  # not a restart
+        self._start(fresh)
+
+    def _start(self, fresh: list) -> None:
+        """A fresh run: the gas masses calibrated, the initial pressure, the models' own start,
+        then the settling. A restart (its pressures are not all zero) keeps its state."""
+        start = not self.comm.allreduce(bool(np.any(self.parts.p[:self.parts.n_owned])))
         if start:
-            if self.gas is not None and self.gas.calibrate_mass:
-                self._calibrate_gas_mass()
+            if self.gas_law is not None and self.gas_law.calibrate:
+                self.gas_law.calibrate_mass(self)
             self._initial_pressure()
-        if math.isfinite(self.tau) and fresh:
-            n = parts.n_owned
-            parts.f["sigma_ref"][:n] = liquid_number_density(self._geom(), self.w0)
-        if start and cfg.time.settle > 0 and self.gas is not None:
-            self.settle_steps = self.settle(cfg.time.settle)
-
-    def _calibrate_gas_mass(self, sweeps: int = 200, tol: float = 1e-10) -> None:
-        """Scale each gas particle's mass so that its summed density is the phase's ``rho``
-        (``[phase.gas] calibrate_mass``): ``m_a <- m_a rho_0 / rho_a``, repeated until the
-        largest deviation is below ``tol`` (or ``sweeps`` passes; collective).
-
-        Why: the summation of a ring packing, or of a lattice-filled circle's staircase, is not
-        the staggered lattice's whose sum divides it: uncalibrated, the rings at the interface
-        and at the centre start off ``rho_0`` (a lattice-filled circle's corner rows by up to
-        40% at R/dx = 5), so the bubble starts out of equilibrium and rings."""
-        from mpi4py import MPI
-        parts, n = self.parts, self.parts.n_owned
-        gas = parts.phase[:n] == GAS
-        g = self._geom()
-        for _ in range(sweeps):
-            rho = self._summed_gas_density(g, parts.m / parts.rho)[gas]
-            dev = self.comm.allreduce(float(np.max(np.abs(rho / self.gas.rho - 1.0)))
-                                      if rho.size else 0.0, op=MPI.MAX)
-            if dev < tol:
-                break
-            parts.m[:n][gas] *= self.gas.rho / rho
-            self.halo.update(parts, ["m"])
+        for m in self.hooks["start"]:
+            if m in fresh:
+                m.start(self)
+        if start and self.cfg.time.settle > 0 and self.gas_law is not None:
+            self.settle_steps = self.settle(self.cfg.time.settle)
 
     def settle(self, duration: float) -> int:
         """Let the gas find its place against the liquid before ``t = 0`` (``[time] settle``).
@@ -168,13 +128,13 @@ class Simulation:
         asks). Why: the two lattices meet with a gap that is not the gap the pair forces hold,
         so a lattice-filled bubble's gas rows move into it in the first acoustic times, the
         bubble pressure drops by ~1% (R/dx = 5-10) and the bubble rings. Returns the steps."""
-        parts = self.parts
+        parts, law = self.parts, self.gas_law
         self.settling, steps, t = True, 0, 0.0
         tau = duration / 8.0
         mark = 0.1 * duration
         while t < duration:
-            if self.gas.calibrate_mass:     # the gas pressure held uniform while it settles
-                self._calibrate_gas_mass(sweeps=2, tol=0.0)
+            if law.calibrate:     # the gas pressure held uniform while it settles
+                law.calibrate_mass(self, sweeps=2, tol=0.0)
             info = self.step()
             t += info.dt
             self.t = 0.0
@@ -189,9 +149,9 @@ class Simulation:
         self.settling = False
         parts.v[:] = 0.0
         self.step_no = 0
-        if self.gas.calibrate_mass:
-            self._calibrate_gas_mass()
-        self._gas_pressure(self._geom())
+        if law.calibrate:
+            law.calibrate_mass(self)
+        self._state(StepState(self.geom(), 0.0, self.t))
         return steps
 
     def _initial_pressure(self) -> None:
@@ -200,7 +160,7 @@ class Simulation:
         n = self.parts.n_owned
         self.parts.p[:n][self.parts.phase[:n] == LIQUID] = self.p_inf.scalar(0.0)
         self.halo.update(self.parts, ["p"])
-        self._gas_pressure(self._geom())
+        self._state(StepState(self.geom(), 0.0, self.t))
 
     # ------------------------------------------------------------------ neighbours
     def rebuild(self) -> None:
@@ -223,12 +183,26 @@ class Simulation:
         self.pairs_liq = liq[self.pi]
         ph = parts.phase
         self.phi, self.phj = ph[self.pi], ph[self.pj]
-        nus = {LIQUID: (self.liq.nu if self.liq else 0.0, (LIQUID,)),
-               GAS: (self.gas.nu if self.gas else 0.0, (GAS, WALL))}
-        self.nu_pair = pair_viscosity(self.phi, self.phj, nus)
+        self._check_pairs()
         self.moment = np.where(ph[:n] == GAS, self.lc_gas["moment"], self.lc_liq["moment"])
         self.x_built = parts.x[:n].copy()
         self.pattern += 1
+        for m in self.hooks["rebuild"]:
+            m.rebuild(self)
+
+    def _check_pairs(self) -> None:
+        """Every pair of phases within the kernel's reach has a treatment (collective)."""
+        d = self.parts.x[self.pi] - self.parts.x[self.pj]
+        near = np.einsum("pk,pk->p", d, d) < self.rc * self.rc
+        msg = ""
+        try:
+            check_pairs(self.phi[near], self.phj[near])
+        except Exception as exc:        # InputError: the same verdict on every rank
+            msg = str(exc)
+        msgs = [m for m in self.comm.allgather(msg) if m]
+        if msgs:
+            from .errors import InputError
+            raise InputError(msgs[0])
 
     def _needs_rebuild(self, bad: int) -> tuple:
         n = self.parts.n_owned
@@ -241,26 +215,19 @@ class Simulation:
 
     # ------------------------------------------------------------------ time step
     def time_step(self) -> tuple:
-        """``dt`` from the acoustic (gas), advective, viscous and body-force limits, and which binds."""
+        """``dt`` from the models' limits (acoustic, viscous, body force, capillary), the
+        advective limit and ``dt_max``, and the name of the one that binds."""
         from mpi4py import MPI
         n = self.parts.n_owned
         moving = self.parts.phase[:n] != WALL
         v = self.parts.v[:n][moving]
         umax = float(np.sqrt(np.max(np.sum(v * v, axis=1)))) if len(v) else 0.0
         umax = self.comm.allreduce(umax, MPI.MAX)
-        cfl, h = self.cfg.time.cfl, self.h
         lim = {"dt_max": self.cfg.time.dt_max}
-        if self.gas is not None:
-            lim["acoustic"] = cfl * h / (self.gas.c + umax)
         if umax > 0:
-            lim["advective"] = cfl * h / umax
-        nu = max([ph.nu for ph in (self.liq, self.gas) if ph is not None] + [0.0])
-        if nu > 0:
-            lim["viscous"] = 0.125 * h * h / nu
-        if self.gravity is not None and np.any(self.gravity):
-            lim["body force"] = cfl * math.sqrt(h / float(np.linalg.norm(self.gravity)))
-        if self.st is not None:
-            lim["capillary"] = capillary_dt(h, self.st.sigma, self.liq.rho, self.gas.rho)
+            lim["advective"] = self.cfg.time.cfl * self.h / umax
+        for m in self.models:
+            lim.update(m.dt_limits(self, umax))
         name = min(lim, key=lim.get)
         # land exactly on the next output (or end) time, unless that leaves a sliver
         gap = self.t_stop - self.t
@@ -269,161 +236,79 @@ class Simulation:
         return lim[name], name
 
     # ------------------------------------------------------------------ the step
-    def _geom(self) -> PairGeom:
+    def geom(self) -> PairGeom:
+        """The pair geometry of the present positions over the current pair list."""
         return make_geom(self.pi, self.pj, self.parts.x, self.kernel, self.h, self.parts.n_owned,
                          self.phi, self.phj)
 
-    def _gas_pressure(self, g: PairGeom) -> None:
-        """Gas density and pressure on owned gas, then wall pressure; both sent to the ghosts."""
-        parts, n = self.parts, self.parts.n_owned
-        ph = parts.phase
-        if self.gas is not None:
-            gas = ph[:n] == GAS
-            vol = parts.m / parts.rho
-            rho = self._summed_gas_density(g, vol)
-            parts.rho[:n][gas] = rho[gas]
-            parts.p[:n][gas] = isothermal_pressure(rho[gas], self.gas.c)
-            self.halo.update(parts, ["rho", "p"])
-            mode = self.cfg.solver.interface_row
-            if self.tables is not None and mode != "seen":
-                # the interface row (or band) takes the pressure of the gas behind it, in every use
-                vol = parts.m / parts.rho
-                p = interface_gas_pressure(g, vol, parts.p, self.dx)
-                parts.p[:n][gas] = p[gas]
-                self.halo.update(parts, ["p"])
-            wall = ph[:n] == WALL
-            if self.cfg.walls:      # a collective call: decided by the scene, not by this rank
-                pw = wall_pressure(g, parts.p, self.p_inf.scalar(self.t))
-                parts.p[:n][wall] = pw[wall]
-                self.halo.update(parts, ["p"])
+    _geom = geom            # the name the diagnostics and older scripts use
 
-    def _summed_gas_density(self, g: PairGeom, vol: np.ndarray) -> np.ndarray:
-        """:func:`gas_density` with the scene's kernel or the gas's own density kernel."""
-        if self.rho_kernel is None:
-            return gas_density(g, self.parts.m, vol, self.w0, self.lc_gas["sigma0"])
-        k, h, w0, sigma0 = self.rho_kernel
-        gp = g.phi == GAS                  # only the gas rows need it
-        w = np.zeros_like(g.w)
-        w[gp] = k.w(g.r[gp], h)
-        return gas_density(g, self.parts.m, vol, w0, sigma0, w)
-
-    def _boundary_values(self, g: PairGeom, vol: np.ndarray):
-        """Ghost boundary data of this step (None with the penalty boundary): the gas pressures
-        the liquid sees, sent to the ghosts, and the liquid rows' ghost weights."""
-        if self.tables is None:
-            return None
-        parts, n = self.parts, self.parts.n_owned
-        mode = self.cfg.solver.interface_row
-        if self.gas is None or mode == "pressure":   # "pressure": p already holds the replacement
-            parts.f["p_seen"][:n] = parts.p[:n]
-        elif mode == "bulk":
-            parts.f["p_seen"][:n] = bulk_gas_pressure(g, vol, parts.p, self._exchange)
-        else:
-            parts.f["p_seen"][:n] = interface_gas_pressure(g, vol, parts.p, self.dx)
-        self.halo.update(parts, ["p_seen"])
-        return liquid_boundary(g, vol, self.w0, self.lc_liq["sigma0"], self.lc_liq["g_full"],
-                               self.tables, self.dx)
-
-    def _liquid(self, g: PairGeom, dt: float, vol: np.ndarray, acc: np.ndarray, ghost) -> int:
-        """Predictor, PPE solve; returns the KSP iterations."""
-        parts, n = self.parts, self.parts.n_owned
-        ph = parts.phase
-        liq = ph[:n] == LIQUID
-        ustar = parts.f["ustar"]
-        ustar[:n] = parts.v[:n]
-        ustar[:n][liq] += dt * acc[liq]
-        self.halo.update(parts, ["ustar"])
-        p_inf = self.p_inf.scalar(self.t + dt)
-        t0 = time.perf_counter()
-        # the liquid sees the gas's pressure less the capillary jump (``jump`` model)
-        p_known = self._p_seen()
-        if self.jump is not None:
-            p_known = p_known - np.where(parts.phase == GAS, self.jump, 0.0)
-        indptr, cols, vals, rhs = assemble_rows(
-            g, parts.f["row"], vol, ustar, p_known, self.liq.rho, self.lc_liq["g_full"],
-            p_inf, dt, self.liq_rows, self.pairs_liq, self._target_div(g), ghost)
-        x0 = parts.p[:n][liq]
-        t1 = time.perf_counter()
-        p, its = self.ppe.solve(self.row_start, self.n_rows, indptr, cols, vals, rhs, x0,
-                                self.pattern, self.step_no)
-        t2 = time.perf_counter()
-        self.timers["ppe_assembly"] += t1 - t0
-        self.timers["ppe_solve"] += t2 - t1
-        parts.p[:n][liq] = p
-        self.halo.update(parts, ["p"])
-        return its
-
-    def _p_seen(self) -> np.ndarray:
-        """Pressures as the liquid sees them: the interface gas row's replaced (ghost mode)."""
-        return self.parts.p if self.tables is None else self.parts.f["p_seen"]
-
-    def _exchange(self, owned: np.ndarray) -> np.ndarray:
+    def exchange(self, owned: np.ndarray) -> np.ndarray:
         """Owned-row values -> owned + ghost rows, through the halo (scratch fields; the
-        surface-tension, shifting and bulk-band passes)."""
+        surface-tension, shifting and bulk-band passes). Collective."""
         name = "st_vec" if owned.ndim == 2 else "st_scal"
         arr = self.parts.f[name]
         arr[: self.parts.n_owned] = owned
         self.halo.update(self.parts, [name])
         return arr.copy()
 
-    def _surface_tension(self, g: PairGeom, vol: np.ndarray) -> np.ndarray:
-        """Surface-tension acceleration of every owned particle (walls 0): the scene's model,
-        ``csf`` (the paper's, Morris 2000) or ``adami`` (Adami, Hu & Adams 2010) as a body
-        force; ``jump`` as the Young–Laplace jump ``p_gas - p_liquid = sigma kappa`` in the
-        values each phase sees of the other (``self.jump``), and no body force."""
-        model = adami_accel if self.st.model == "adami" else csf_accel
-        acc, _, kappa = model(g, self.parts.phase, vol, self.parts.rho, self.st.sigma, self.h,
-                              self.lc_liq["moment"], exchange=self._exchange, w0=self.w0,
-                              smooth=self.st.smoothing, return_parts=True)
-        if self.st.model != "jump":
-            return acc
-        if self.tables is not None:     # ghost values put the jump at the interface itself
-            n = self.parts.n_owned
-            d = interface_distance(g, vol, self.w0, self.tables, self.dx)
-            kappa = curvature_at_interface(kappa, d, self.parts.phase[:n] == GAS, self.dim)
-            near = (d < self.dx) & (self.parts.phase[:n] == GAS)   # the gas row at the interface
-            both = self._exchange(np.stack([kappa * near, near.astype(float)]
-                                           + [np.zeros(n)] * (self.dim - 2), axis=1))
-            kappa = interface_average(g, both[:, 0], both[:, 1], self.w0)
-        self.jump = self._exchange(self.st.sigma * kappa)
-        return np.zeros_like(acc)
+    def _state(self, st: StepState) -> None:
+        for m in self.hooks["state"]:
+            m.state(self, st)
 
-    def _target_div(self, g: PairGeom):
-        """The liquid rows' number-density relaxation (None when the scene has it off)."""
-        if not math.isfinite(self.tau):
-            return None
-        rows = self.liq_rows
-        sigma = liquid_number_density(g, self.w0)[rows]
-        return density_relaxation(sigma, self.parts.f["sigma_ref"][rows], self.tau)
+    def _project(self, st: StepState, acc: np.ndarray) -> int:
+        """The liquid's projection: ``u* = u^n + dt a``, the PPE for the owned liquid rows
+        (gas and walls as known values, through what the boundary models let the liquid see),
+        solved into ``p``; returns the KSP iterations."""
+        parts, n, dt = self.parts, self.parts.n_owned, st.dt
+        liq = parts.phase[:n] == LIQUID
+        ustar = parts.f["ustar"]
+        ustar[:n] = parts.v[:n]
+        ustar[:n][liq] += dt * acc[liq]
+        self.halo.update(parts, ["ustar"])
+        t0 = time.perf_counter()
+        p_known = st.p_seen
+        if st.jump is not None:         # the liquid sees the gas less the capillary jump
+            p_known = p_known - np.where(parts.phase == GAS, st.jump, 0.0)
+        target = None
+        for m in self.hooks["target"]:
+            target = m.target(self, st)
+        indptr, cols, vals, rhs = assemble_rows(
+            st.g, parts.f["row"], st.vol, ustar, p_known, self.liq.rho, self.lc_liq["g_full"],
+            self.p_inf.scalar(st.t + dt), dt, self.liq_rows, self.pairs_liq, target, st.ghost)
+        x0 = parts.p[:n][liq]
+        t1 = time.perf_counter()
+        p, its = self.ppe.solve(self.row_start, self.n_rows, indptr, cols, vals, rhs, x0,
+                                self.pattern, self.step_no)
+        self.timers["ppe_assembly"] += t1 - t0
+        self.timers["ppe_solve"] += time.perf_counter() - t1
+        parts.p[:n][liq] = p
+        self.halo.update(parts, ["p"])
+        return its
 
     def step(self) -> StepInfo:
-        """Advance one time step."""
+        """Advance one time step through the pipeline (module docstring)."""
         t_start = time.perf_counter()
         parts = self.parts
         dt, limit = self.time_step()
         if dt < self.cfg.time.dt_min:
             raise UnstableRun(f"time step {dt:.3g} below the floor {self.cfg.time.dt_min:g} "
                               f"({limit} limit) at step {self.step_no}, t = {self.t:.6g}")
-        g = self._geom()
+        st = StepState(self.geom(), dt, self.t)
         t_geom = time.perf_counter() - t_start
-        self._gas_pressure(g)
-        vol = parts.m / parts.rho       # after the gas density: one set of volumes per step
+        self._state(st)
+        st.vol = parts.m / parts.rho     # after the gas density: one set of volumes per step
+        st.p_seen = parts.p
         n = parts.n_owned
         ph = parts.phase
-        # non-pressure forces, from u^n, for the gas and the liquid's predictor alike
-        acc = np.zeros((n, self.dim))
-        if np.any(self.cfg_nu):
-            acc += viscous_accel(g, parts.v, vol, self.nu_pair, self.moment)
-        if self.gravity is not None:
-            acc += self.gravity
-        if self.st is not None:
-            t_st = time.perf_counter()
-            acc += self._surface_tension(g, vol)
-            self.timers["surface_tension"] += time.perf_counter() - t_st
-        ghost = self._boundary_values(g, vol)
-        its = self._liquid(g, dt, vol, acc, ghost) if self.liq is not None else 0
-        a = pressure_accel(g, parts.p, parts.rho, vol, self.p_inf.scalar(self.t + dt),
-                           self.moment, self.jump, ghost, self._p_seen())
+        acc = np.zeros((n, self.dim))   # non-pressure forces from u^n, gas and liquid alike
+        for m in self.hooks["accel"]:
+            acc += m.accel(self, st)
+        for m in self.hooks["boundary"]:
+            m.boundary(self, st)
+        its = self._project(st, acc) if self.liq is not None else 0
+        a = pressure_accel(st.g, parts.p, parts.rho, st.vol, self.p_inf.scalar(self.t + dt),
+                           self.moment, st.jump, st.ghost, st.p_seen)
         gas = ph[:n] == GAS
         parts.v[:n][gas] += dt * (a[gas] + acc[gas])
         liq = ph[:n] == LIQUID
@@ -431,7 +316,8 @@ class Simulation:
             parts.v[:n][liq] = parts.f["ustar"][:n][liq] + dt * a[liq]
         moving = (ph[:n] != WALL) & ~(liq & self.settling)
         parts.x[:n][moving] += dt * parts.v[:n][moving]
-        self._shift(g, vol)
+        for m in self.hooks["after"]:
+            m.after(self, st)
         self.t += dt
         self.step_no += 1
         t_nb = time.perf_counter()
@@ -439,19 +325,6 @@ class Simulation:
         self.timers["neighbours"] += t_geom + time.perf_counter() - t_nb
         self.timers["total"] += time.perf_counter() - t_start
         return StepInfo(dt, limit, its)
-
-    def _shift(self, g: PairGeom, vol: np.ndarray) -> None:
-        """Particle shifting of the liquid, when the scene has ``[shifting]`` and it is due."""
-        sh = self.cfg.shifting
-        if sh is None or self.liq is None or self.settling or self.step_no % sh.interval != 0:
-            return
-        t_sh = time.perf_counter()
-        n = self.parts.n_owned
-        # from x^n's geometry: a diffusion of the liquid's disorder, tangential at boundaries
-        self.parts.x[:n] += shift_displacement(
-            g, vol, self.parts.phase, self.h, self.dx, self.lc_liq["sigma0"], self.w0,
-            coeff=sh.coeff, max_frac=sh.max_frac, exchange=self._exchange)
-        self.timers["shifting"] += time.perf_counter() - t_sh
 
     def timing(self) -> dict:
         """Seconds spent so far in each part of the step (this rank), ``rest`` included."""

@@ -5,13 +5,13 @@ Four models, all with an isothermal gas ``P_B = P_B0 (R0/R)^d`` (``d`` = 1, 2, 3
 * ``rp_planar``          eq. 16, ``R'' = (P_B - P_inf) / (rho_L H)``, slab thickness ``H = R_inf0 - R0``
   constant (the free surface moves with the slab).
 * ``rp_circular``        eq. 15 with surface tension ``S/R`` (2D Young–Laplace); the outer radius
-  follows liquid-area conservation ``R_inf^2 = R_inf0^2 - R0^2 + R^2`` (DESIGN.md).
+  follows liquid-area conservation ``R_inf^2 = R_inf0^2 - R0^2 + R^2`` (docs/method.md).
 * ``rp_spherical``       eq. 7, unbounded liquid, viscosity ``4 nu R'/R`` and tension ``2S/R``.
 * ``rp_spherical_shell`` eq. 8, a liquid shell ``R < r < R_inf``, ``R_inf^3 = R_inf0^3 - R0^3 + R^3``.
 
 Beyond the paper: the circular and shell equations carry the liquid viscosity as well. For a
 radial potential flow the viscous stress is divergence-free in the bulk and enters only through
-the normal-stress balance on the two surfaces, ``2 mu du/dr`` (DESIGN: the SPH liquid may be
+the normal-stress balance on the two surfaces, ``2 mu du/dr`` (the SPH liquid may be
 given a small ``nu``); with ``nu_L = 0`` the printed equations are recovered exactly. Surface
 tension acts on the bubble interface only, as in the paper (the free surface is where the SPH
 imposes ``P_inf``).
@@ -28,38 +28,11 @@ from typing import Any, Callable, Optional
 import numpy as np
 
 from .errors import InputError
+from .physics.ambient import AmbientPressure, ambient_from_config  # noqa: F401 (re-exported)
 
 MODELS = ("rp_planar", "rp_circular", "rp_spherical", "rp_spherical_shell")
 # Isothermal exponent: P_B V = const with V ~ R^d.
 _DIM = {"rp_planar": 1, "rp_circular": 2, "rp_spherical": 3, "rp_spherical_shell": 3}
-
-
-@dataclass(frozen=True)
-class AmbientPressure:
-    """``P_inf(t) = p0 + amplitude sin(2 pi t / period)`` (paper eqs. 17, 22); constant if period is inf."""
-
-    p0: float
-    amplitude: float = 0.0
-    period: float = math.inf
-
-    def __call__(self, t: Any) -> Any:
-        """Vectorized: ``t`` may be a float or an array."""
-        if self.amplitude == 0.0 or not math.isfinite(self.period):
-            return self.p0 + 0.0 * np.asarray(t, dtype=float)
-        return self.p0 + self.amplitude * np.sin(2.0 * np.pi * np.asarray(t, dtype=float) / self.period)
-
-    def scalar(self, t: float) -> float:
-        """Scalar form for the RK4 loop (math.sin is ~10x cheaper than numpy on a float)."""
-        if self.amplitude == 0.0 or not math.isfinite(self.period):
-            return self.p0
-        return self.p0 + self.amplitude * math.sin(2.0 * math.pi * t / self.period)
-
-    @property
-    def frequency(self) -> Optional[float]:
-        """Forcing frequency ``1/period`` in Hz, or None when the pressure is constant."""
-        if self.amplitude == 0.0 or not math.isfinite(self.period) or self.period <= 0.0:
-            return None
-        return 1.0 / self.period
 
 
 @dataclass(frozen=True)
@@ -343,11 +316,9 @@ def problem_from_config(cfg: Any) -> Optional[RPProblem]:
             raise InputError("reference.P_B0: not given and the scene has no isothermal gas phase")
         P_B0 = gas.rho * gas.c ** 2
     st = getattr(cfg, "surface_tension", None)
-    amb = cfg.ambient
-    period = amb.period if amb.period else math.inf
     return RPProblem(model=ref.model, R0=float(ref.R0),
                      R_inf0=None if ref.R_inf is None else float(ref.R_inf),
                      P_B0=float(P_B0), rho_L=float(liquid.rho),
-                     p_inf=AmbientPressure(float(amb.p0), float(amb.amplitude or 0.0), float(period)),
+                     p_inf=ambient_from_config(cfg.ambient),
                      S=0.0 if st is None else float(st.sigma),
                      nu_L=float(getattr(liquid, "nu", 0.0) or 0.0))

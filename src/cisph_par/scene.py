@@ -37,7 +37,7 @@ def lattice(lower, upper, dx: float, kind: str = "square", origin=None) -> np.nd
 
     ``staggered`` shifts every other row (along the last axis) by ``dx/2`` in the first axis: a
     hexagonal-like packing with the same density, which the gas needs to stay stable under the
-    symmetric pressure gradient (DESIGN.md, serial trial).
+    symmetric pressure gradient (docs/method.md).
     """
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     origin = lower if origin is None else np.asarray(origin, float)
@@ -50,6 +50,26 @@ def lattice(lower, upper, dx: float, kind: str = "square", origin=None) -> np.nd
         row = np.rint((grid[:, -1] - origin[-1]) / dx - 0.5).astype(int)
         grid[:, 0] += 0.5 * dx * (row % 2)
     return grid
+
+
+def lattice_constants(kernel, h: float, dx: float, dim: int, kind: str) -> dict:
+    """Full-support sums on a lattice of ``kind``, centred on one of its points: the moment
+    ``m = -(1/d) sum V r W'`` (eq. 6's gradient and eq. 3's Laplacian are ``m`` times the exact
+    ones on it), ``g_full = sum V |F|`` (eq. 4's full-support weight) and ``sigma0 = sum V W``
+    (self included; the Shepard sum of a full support)."""
+    import math
+    rc = kernel.support * h
+    k = int(math.ceil(rc / dx)) + 2
+    pts = lattice([-k * dx] * dim, [k * dx] * dim, dx, kind, origin=[-k * dx] * dim)
+    centre = pts[np.argmin(np.sum(pts ** 2, axis=1))]
+    rij = centre - pts
+    r = np.sqrt(np.sum(rij ** 2, axis=1))
+    w, dw = kernel.w_dwdr(r, h)
+    vol = dx ** dim
+    nz = r > 0
+    F = dw[nz] * r[nz] / (r[nz] ** 2 + (0.01 * h) ** 2)
+    return {"moment": float(-np.sum(vol * r[nz] * dw[nz]) / dim),
+            "g_full": float(np.sum(vol * np.abs(F))), "sigma0": float(vol * np.sum(w))}
 
 
 def polygon_vertices(path: str) -> np.ndarray:

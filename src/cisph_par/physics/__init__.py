@@ -1,7 +1,7 @@
 """Physics terms, one module each; a scene switches on only what it needs.
 
 Every term works on a :class:`PairGeom` (the per-step pair geometry over owned + ghost
-particles) and returns per-owned-particle arrays. Conventions (DESIGN.md): ``r_ab = r_a - r_b``,
+particles) and returns per-owned-particle arrays. Conventions (docs/method.md): ``r_ab = r_a - r_b``,
 ``u_ab = u_a - u_b``, ``grad_a W_ab = W'(r) r_ab / r`` and ``F_ab = r_ab . grad_a W_ab /
 (r^2 + eps^2)`` (eq. 2), which is negative.
 """

@@ -5,6 +5,7 @@ import numpy as np
 
 from .. import GAS
 from . import PairGeom
+from .model import Model
 
 
 def gas_density(g: PairGeom, m: np.ndarray, vol: np.ndarray, w0: float,
@@ -14,7 +15,7 @@ def gas_density(g: PairGeom, m: np.ndarray, vol: np.ndarray, w0: float,
     ``rho_a = (m_a W(0) + sum_{b gas} m_b W_ab) / (sigma_0 - sum_{b non-gas} V_b W_ab)``, with
     ``sigma_0 = sum_b V_b W_ab`` over a full lattice (self included). Why not the paper's
     options: summation over all phases, and continuity, both read the gas next to the wall and
-    the liquid about 1.2% low, independent of ``dx`` (DESIGN.md, serial trial), which is ~15% of
+    the liquid about 1.2% low, independent of ``dx`` (docs/method.md), which is ~15% of
     the over-pressure that drives the slab. Dividing by the kernel fraction the gas actually
     fills removes that bias. Returned for every owned particle; only gas rows are meaningful.
 
@@ -46,3 +47,70 @@ def density_kernel(name: str, dim: int, rc: float):
 def isothermal_pressure(rho: np.ndarray, c: float) -> np.ndarray:
     """Eq. 5: ``p = rho c^2``."""
     return rho * (c * c)
+
+
+class GasLaw(Model):
+    """The compressible gas: its density (:func:`gas_density`) and eq. 5, ``p = rho c^2``, on
+    every owned gas particle, sent to the ghosts; the acoustic time-step limit
+    ``cfl h / (c + |u|_max)``; and the mass calibration that makes a fresh gas start at ``rho``.
+
+    The density kernel is the phase's ``density_kernel`` (its support the momentum kernel's
+    cut-off, so one pair list serves both), or the scene's kernel (``"scene"``)."""
+
+    name = "gas law"
+
+    def __init__(self, phase) -> None:
+        self.c, self.rho0 = phase.c, phase.rho
+        self.kernel_name, self.calibrate = phase.density_kernel, phase.calibrate_mass
+        self.rho_kernel = None
+
+    def setup(self, sim) -> None:
+        from ..scene import lattice_constants
+        self.sigma0 = sim.lc_gas["sigma0"]
+        if self.kernel_name != "scene":
+            k, h = density_kernel(self.kernel_name, sim.dim, sim.rc)
+            self.rho_kernel = (k, h, float(k.w(0.0, h)),
+                               lattice_constants(k, h, sim.dx, sim.dim, sim.gas_lattice)["sigma0"])
+
+    def dt_limits(self, sim, umax: float) -> dict:
+        return {"acoustic": sim.cfg.time.cfl * sim.h / (self.c + umax)}
+
+    def summed_density(self, sim, g: PairGeom, vol: np.ndarray) -> np.ndarray:
+        """:func:`gas_density` with the scene's kernel or the gas's own density kernel."""
+        if self.rho_kernel is None:
+            return gas_density(g, sim.parts.m, vol, sim.w0, self.sigma0)
+        k, h, w0, sigma0 = self.rho_kernel
+        gp = g.phi == GAS                  # only the gas rows need it
+        w = np.zeros_like(g.w)
+        w[gp] = k.w(g.r[gp], h)
+        return gas_density(g, sim.parts.m, vol, w0, sigma0, w)
+
+    def state(self, sim, st) -> None:
+        parts, n = sim.parts, sim.parts.n_owned
+        gas = parts.phase[:n] == GAS
+        rho = self.summed_density(sim, st.g, parts.m / parts.rho)
+        parts.rho[:n][gas] = rho[gas]
+        parts.p[:n][gas] = isothermal_pressure(rho[gas], self.c)
+        sim.halo.update(parts, ["rho", "p"])
+
+    def calibrate_mass(self, sim, sweeps: int = 200, tol: float = 1e-10) -> None:
+        """Scale each gas particle's mass so that its summed density is the phase's ``rho``:
+        ``m_a <- m_a rho_0 / rho_a``, repeated until the largest deviation is below ``tol`` (or
+        ``sweeps`` passes; collective).
+
+        Why: the summation of a ring packing, or of a lattice-filled circle's staircase, is not
+        the staggered lattice's whose sum divides it: uncalibrated, the rings at the interface
+        and at the centre start off ``rho_0`` (a lattice-filled circle's corner rows by up to
+        40% at R/dx = 5), so the bubble starts out of equilibrium and rings."""
+        from mpi4py import MPI
+        parts, n = sim.parts, sim.parts.n_owned
+        gas = parts.phase[:n] == GAS
+        g = sim.geom()
+        for _ in range(sweeps):
+            rho = self.summed_density(sim, g, parts.m / parts.rho)[gas]
+            dev = sim.comm.allreduce(float(np.max(np.abs(rho / self.rho0 - 1.0)))
+                                     if rho.size else 0.0, op=MPI.MAX)
+            if dev < tol:
+                break
+            parts.m[:n][gas] *= self.rho0 / rho
+            sim.halo.update(parts, ["m"])

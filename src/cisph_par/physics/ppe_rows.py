@@ -8,7 +8,7 @@ Row ``a`` (sign fixed to a positive diagonal, ``A = -L``)::
     div(u*)_a = -sum_{b liquid} V_b u*_ab . grad_a W_ab.
 
 Liquid neighbours are unknowns; gas (and wall) neighbours are known, Dirichlet, values.
-Departures from the paper, each argued in DESIGN.md: eq. 3's right side has the wrong sign
+Departures from the paper, each argued in docs/method.md: eq. 3's right side has the wrong sign
 under our ``r_ab``/``u_ab`` convention; its ``kappa`` minus the density-weighted sum is not zero
 next to the gas (``-0.32 kappa`` at 1000:1), so the penalty here is the *geometric* missing
 support, which vanishes wherever the support is full; and the pair weight uses the liquid's
@@ -21,6 +21,7 @@ import numpy as np
 
 from .. import LIQUID
 from . import PairGeom
+from .model import Model
 
 
 def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
@@ -98,3 +99,25 @@ def density_relaxation(sigma: np.ndarray, sigma0: np.ndarray, tau: float) -> np.
     for as long as their shape holds (the planar slab; a bubble that stays round).
     """
     return (sigma - sigma0) / (sigma0 * tau)
+
+
+class Relaxation(Model):
+    """Number-density relaxation of the liquid (``[solver] relaxation_time``, ``tau``): the
+    projection's target divergence :func:`density_relaxation`, against each liquid particle's
+    own initial liquid-only number density ``sigma_ref``, kept in a field so that a restart
+    carries it on."""
+
+    name = "relaxation"
+    fields = (("sigma_ref", float, False),)
+
+    def __init__(self, tau: float) -> None:
+        self.tau = tau
+
+    def start(self, sim) -> None:
+        n = sim.parts.n_owned
+        sim.parts.f["sigma_ref"][:n] = liquid_number_density(sim.geom(), sim.w0)
+
+    def target(self, sim, st) -> np.ndarray:
+        rows = sim.liq_rows
+        sigma = liquid_number_density(st.g, sim.w0)[rows]
+        return density_relaxation(sigma, sim.parts.f["sigma_ref"][rows], self.tau)

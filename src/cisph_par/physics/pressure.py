@@ -12,7 +12,7 @@ def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
                    p_seen=None) -> np.ndarray:
     """Pressure acceleration of every owned particle (walls get 0), divided by the lattice
     moment ``m`` of its phase's lattice so that a uniform gradient gives the exact force
-    (DESIGN.md: the force per over-pressure otherwise tends to ``m`` at first order).
+    (docs/method.md: the force per over-pressure otherwise tends to ``m`` at first order).
 
     Gas ``a`` (first term of eq. 1): ``-(1/rho_a) sum_b V_b (p_a + p_b) grad_a W_ab``, i.e.
     ``-sum_b m_b (p_a + p_b)/(rho_a rho_b) grad_a W_ab``: pairwise antisymmetric, so momentum

@@ -56,6 +56,7 @@ import numpy as np
 
 from .. import GAS, LIQUID
 from . import PairGeom, to_all_rows
+from .model import Model
 
 
 def concentration_gradient(g: PairGeom, vol: np.ndarray,
@@ -147,4 +148,28 @@ def shift_displacement(g: PairGeom, vol: np.ndarray, phase: np.ndarray, h: float
     return (dr, surface, interface) if return_masks else dr
 
 
-__all__ = ["concentration_gradient", "shepard_sum", "surface_normal", "shift_displacement"]
+__all__ = ["concentration_gradient", "shepard_sum", "surface_normal", "shift_displacement",
+           "Shifting"]
+
+
+class Shifting(Model):
+    """Particle shifting of the liquid (``[shifting]``: :func:`shift_displacement`), every
+    ``interval`` steps, from the step's geometry at ``x^n``; never while the gas settles."""
+
+    name = "shifting"
+
+    def __init__(self, cfg_shift) -> None:
+        self.coeff, self.interval, self.max_frac = (cfg_shift.coeff, cfg_shift.interval,
+                                                    cfg_shift.max_frac)
+
+    def after(self, sim, st) -> None:
+        import time
+        if sim.settling or sim.step_no % self.interval != 0:
+            return
+        t0 = time.perf_counter()
+        n = sim.parts.n_owned
+        # a diffusion of the liquid's disorder, tangential at the boundaries
+        sim.parts.x[:n] += shift_displacement(
+            st.g, st.vol, sim.parts.phase, sim.h, sim.dx, sim.lc_liq["sigma0"], sim.w0,
+            coeff=self.coeff, max_frac=self.max_frac, exchange=sim.exchange)
+        sim.timers["shifting"] += time.perf_counter() - t0

@@ -18,7 +18,7 @@ and ``kappa = +1/R`` (2D; ``2/R`` in 3D), a liquid drop ``-1/R``. Brackbill writ
 number. ``f = -sigma kappa n`` then points into the gas on both sides of a bubble's interface,
 so the projection balances it with ``P_gas - P_liq = sigma kappa = sigma / R`` (Young–Laplace).
 Across the interface ``int n . nhat ds = 1`` (the colour jump); ``m`` is the kernel's lattice
-moment (DESIGN.md), so dividing by it makes the discrete integral 1 instead of ``m``, and the
+moment (docs/method.md), so dividing by it makes the discrete integral 1 instead of ``m``, and the
 pressure jump exact at first order, as for the pressure gradient.
 
 Divergence of ``nhat`` (curvature): the difference form with a Bonet–Lok correction built
@@ -50,6 +50,7 @@ import numpy as np
 
 from .. import LIQUID, WALL
 from . import PairGeom, to_all_rows
+from .model import Model
 
 EPS_FILTER = 0.01   # Morris (2000): normals with |n| <= eps/h are unreliable; dropped
 
@@ -258,5 +259,73 @@ def capillary_dt(h: float, sigma: float, rho_l: float, rho_g: float) -> float:
     return 0.25 * math.sqrt((rho_l + rho_g) * h ** 3 / (2.0 * math.pi * sigma))
 
 
+class _Tension(Model):
+    """What the three surface-tension models share: ``sigma``, the capillary limit
+    (:func:`capillary_dt`), and the curvature pass (the ``csf`` normal and curvature; the
+    ``adami`` model its own weighted normal)."""
+
+    def __init__(self, cfg_st, rho_l: float, rho_g: float) -> None:
+        self.sigma, self.smooth = cfg_st.sigma, cfg_st.smoothing
+        self.rho_l, self.rho_g = rho_l, rho_g
+        self.body = adami_accel if cfg_st.model == "adami" else csf_accel
+
+    def dt_limits(self, sim, umax: float) -> dict:
+        return {"capillary": capillary_dt(sim.h, self.sigma, self.rho_l, self.rho_g)}
+
+    def _pass(self, sim, st):
+        import time
+        t0 = time.perf_counter()
+        out = self.body(st.g, sim.parts.phase, st.vol, sim.parts.rho, self.sigma, sim.h,
+                        sim.lc_liq["moment"], exchange=sim.exchange, w0=sim.w0,
+                        smooth=self.smooth, return_parts=True)
+        sim.timers["surface_tension"] += time.perf_counter() - t0
+        return out
+
+
+class BodyForceTension(_Tension):
+    """``csf`` (Brackbill et al. 1992, Morris 2000, the paper's sec. 3.3: :func:`csf_accel`) or
+    ``adami`` (Adami, Hu & Adams 2010: :func:`adami_accel`): surface tension as a body force
+    ``-sigma kappa n / rho`` on both phases."""
+
+    name = "surface tension (body force)"
+
+    def accel(self, sim, st) -> np.ndarray:
+        return self._pass(sim, st)[0]
+
+
+class JumpTension(_Tension):
+    """``jump``: the Young–Laplace jump ``p_gas - p_liquid = sigma kappa`` put into the values
+    each phase sees of the other (``st.jump``), no body force. With the ghost boundary the
+    curvature is carried to the interface point the ghost values refer to
+    (:func:`~.boundary.curvature_at_interface`) and taken from the gas row there
+    (:func:`~.boundary.interface_average`).
+
+    Why: a body force spreads the jump over a kernel width, and the projection then holds
+    only part of it (``csf`` 0.51 S/R on the static bubble, docs/validation.md); the jump in
+    the Dirichlet values puts all of it where the interface is."""
+
+    name = "surface tension (jump)"
+
+    def __init__(self, cfg_st, rho_l: float, rho_g: float, at_interface: bool) -> None:
+        super().__init__(cfg_st, rho_l, rho_g)
+        self.body = csf_accel           # its curvature; the body force itself is not used
+        self.at_interface = at_interface
+
+    def boundary(self, sim, st) -> None:
+        from .. import GAS
+        from .boundary import curvature_at_interface, interface_average, interface_distance
+        _, _, kappa = self._pass(sim, st)
+        if self.at_interface:
+            n = sim.parts.n_owned
+            gas = sim.parts.phase[:n] == GAS
+            d = interface_distance(st.g, st.vol, sim.w0, sim.tables, sim.dx)
+            kappa = curvature_at_interface(kappa, d, gas, sim.dim)
+            near = (d < sim.dx) & gas                  # the gas row at the interface
+            both = sim.exchange(np.stack([kappa * near, near.astype(float)]
+                                         + [np.zeros(n)] * (sim.dim - 2), axis=1))
+            kappa = interface_average(st.g, both[:, 0], both[:, 1], sim.w0)
+        st.jump = sim.exchange(self.sigma * kappa)
+
+
 __all__ = ["colour", "interface_normal", "curvature", "smooth_curvature", "csf_accel",
-           "adami_accel", "capillary_dt", "EPS_FILTER"]
+           "adami_accel", "capillary_dt", "EPS_FILTER", "BodyForceTension", "JumpTension"]

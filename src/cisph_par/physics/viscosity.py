@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import PairGeom
+from .model import Model
 
 
 def viscous_accel(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarray,
@@ -13,13 +14,13 @@ def viscous_accel(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarr
 
     ``nu_pair`` (see :func:`pair_viscosity`) is the liquid's ``nu`` between liquid particles,
     the gas's between gas and gas or wall (walls at rest), and 0 across the interface. The
-    liquid's small ``nu`` damps its odd-even mode (DESIGN.md); the gas's damps lattice noise.
+    liquid's small ``nu`` damps its odd-even mode (docs/method.md); the gas's damps lattice noise.
     Both vanish on a linear velocity field over a full support, so neither touches the rigid
     slab nor the bulk of a uniform compression, and the Rayleigh–Plesset dynamics are those of
     the inviscid paper. The rows next to another phase sum over their own phase only, and there
     a linear field leaves a force: on the circular bubble's compression (``R'/R = -0.012``) the
     outer gas rows are pushed outward by 1.2e-2 at gas ``nu`` 5e-2 (``dx`` 0.05 and 0.025),
-    against 1e-5 in the bulk (README, the circular bubble against RP).
+    against 1e-5 in the bulk (docs/validation.md).
     """
     coef = 2.0 * nu_pair * vol[g.j] * g.F
     return g.sum(coef[:, None] * (v[g.i] - v[g.j])) / np.reshape(moment, (-1, 1))
@@ -35,3 +36,26 @@ def pair_viscosity(phi: np.ndarray, phj: np.ndarray, nu: dict) -> np.ndarray:
         if value > 0:
             out[(phi == code) & np.isin(phj, partners)] = value
     return out
+
+
+class Viscosity(Model):
+    """The viscous term of eq. 1 (:func:`viscous_accel`) between the pairs of phases the
+    interaction table gives it (:data:`~cisph_par.physics.phases.INTERACTIONS`), each pair with
+    the ``nu`` of the row's phase; and the viscous limit ``0.125 h^2 / nu_max``.
+
+    ``partners`` maps a phase code to ``(nu, partner codes)``."""
+
+    name = "viscosity"
+
+    def __init__(self, partners: dict) -> None:
+        self.partners = partners
+        self.nu_max = max([nu for nu, _ in partners.values()] + [0.0])
+
+    def dt_limits(self, sim, umax: float) -> dict:
+        return {"viscous": 0.125 * sim.h * sim.h / self.nu_max} if self.nu_max > 0 else {}
+
+    def rebuild(self, sim) -> None:
+        self.nu_pair = pair_viscosity(sim.phi, sim.phj, self.partners)
+
+    def accel(self, sim, st) -> np.ndarray:
+        return viscous_accel(st.g, sim.parts.v, st.vol, self.nu_pair, sim.moment)

@@ -1,0 +1,153 @@
+"""Phases, the treatment of each pair of phases, and the scene's models built from them.
+
+Four kinds of neighbour a particle can have: ``liquid`` (incompressible, its pressure the
+PPE's unknown), ``gas`` (compressible, explicit), ``wall`` (fixed particles) and ``ambient``
+(the missing support beyond a free surface, at ``P_inf(t)``). :data:`INTERACTIONS` says, for
+each ordered pair ``(a, b)``, how ``b`` acts on ``a`` beyond the symmetric pressure term of
+eq. 1 (which every gas row sums over all its neighbours) and eq. 6 (which every liquid row
+sums over all its neighbours). Its entries name treatments; :func:`build_models` turns the
+treatments of the pairs a scene has into the model objects of its step, in the pipeline's
+fixed order (:data:`ORDER`). Adding a boundary type or a term is one class and one entry here.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+from .. import GAS, LIQUID, PHASE_CODES, WALL
+from ..errors import InputError
+
+# (a, b): the treatments of b's influence on a ("viscosity": the viscous term between them,
+# with a's nu; "gas law": a's density sums over b; "wall pressure": a takes b's pressure;
+# "interface": b's pressure is a Dirichlet value for a's PPE, through the interface row and
+# the boundary form; "free surface": the boundary form at P_inf). A pair absent from the
+# table has no treatment and is refused where it occurs.
+INTERACTIONS: dict = {
+    ("gas", "gas"): ("gas law", "viscosity"),
+    ("gas", "wall"): ("viscosity",),
+    ("gas", "liquid"): (),
+    ("wall", "gas"): ("wall pressure",),
+    ("wall", "wall"): (),
+    ("liquid", "liquid"): ("viscosity",),
+    ("liquid", "gas"): ("interface row", "liquid boundary"),
+    ("liquid", "ambient"): ("liquid boundary",),
+}
+# Models a scene switches on by a section of its own, not by a pair of phases.
+SCENE_MODELS = ("gravity", "surface tension", "relaxation", "shifting")
+# The pipeline's order: within each hook, models run in this order.
+ORDER = ("gas law", "interface row", "wall pressure", "viscosity", "gravity", "surface tension",
+         "liquid boundary", "relaxation", "shifting")
+
+
+def phases_present(cfg) -> tuple:
+    """The kinds of neighbour the scene has: its regions' phases, walls, and the ambient
+    (wherever there is a liquid, it may have a free surface)."""
+    kinds = {r.phase for r in cfg.regions}
+    if cfg.walls:
+        kinds.add("wall")
+    if "liquid" in kinds:
+        kinds.add("ambient")
+    return tuple(sorted(kinds))
+
+
+def check_pairs(phi, phj) -> None:
+    """InputError when the neighbour list holds a pair of phases without a treatment
+    (the liquid against a wall, today: to the liquid a wall would look like a free surface)."""
+    import numpy as np
+    known = np.zeros((3, 3), bool)
+    for (a, b) in INTERACTIONS:
+        if a in PHASE_CODES and b in PHASE_CODES:
+            known[PHASE_CODES[a], PHASE_CODES[b]] = True
+    bad = ~known[phi, phj]
+    if bad.any():
+        names = {c: k for k, c in PHASE_CODES.items()}
+        k = int(np.flatnonzero(bad)[0])
+        raise InputError(f"a {names[int(phi[k])]} particle has a {names[int(phj[k])]} neighbour: "
+                         "no treatment for that pair of phases (walls hold the gas only)")
+
+
+def _viscosity(cfg, treatments: dict):
+    from .viscosity import Viscosity
+    partners: dict = {}
+    for (a, b), what in INTERACTIONS.items():
+        if "viscosity" in what and a in cfg.phases and (a, b) in treatments:
+            nu = cfg.phases[a].nu
+            code = PHASE_CODES[a]
+            partners[code] = (nu, partners.get(code, (nu, ()))[1] + (PHASE_CODES[b],))
+    return Viscosity(partners) if any(nu > 0 for nu, _ in partners.values()) else None
+
+
+def _surface_tension(cfg, treatments: dict):
+    from .surface_tension import BodyForceTension, JumpTension
+    st = cfg.surface_tension
+    if st is None or st.sigma <= 0 or not {"liquid", "gas"} <= set(cfg.phases):
+        return None
+    rho_l, rho_g = cfg.phases["liquid"].rho, cfg.phases["gas"].rho
+    if st.model == "jump":
+        return JumpTension(st, rho_l, rho_g, at_interface=cfg.solver.boundary == "ghost")
+    return BodyForceTension(st, rho_l, rho_g)
+
+
+def _interface_row(cfg, treatments: dict):
+    from .interface import INTERFACE_ROWS
+    return INTERFACE_ROWS[cfg.solver.interface_row]() if cfg.solver.boundary == "ghost" else None
+
+
+def _liquid_boundary(cfg, treatments: dict):
+    from .interface import BOUNDARIES
+    return BOUNDARIES[cfg.solver.boundary]()
+
+
+def _gas_law(cfg, treatments: dict):
+    from .gas import GasLaw
+    return GasLaw(cfg.phases["gas"])
+
+
+def _wall_pressure(cfg, treatments: dict):
+    from .walls import WallPressure
+    return WallPressure()
+
+
+def _gravity(cfg, treatments: dict):
+    from .gravity import Gravity
+    return Gravity(cfg.physics.gravity) if cfg.physics.gravity is not None else None
+
+
+def _relaxation(cfg, treatments: dict):
+    from .ppe_rows import Relaxation
+    tau = cfg.solver.relaxation_time
+    return Relaxation(tau) if "liquid" in cfg.phases and math.isfinite(tau) else None
+
+
+def _shifting(cfg, treatments: dict):
+    from .shifting import Shifting
+    return Shifting(cfg.shifting) if cfg.shifting is not None and "liquid" in cfg.phases \
+        else None
+
+
+FACTORIES: dict[str, Callable] = {
+    "gas law": _gas_law, "interface row": _interface_row, "wall pressure": _wall_pressure,
+    "viscosity": _viscosity, "gravity": _gravity, "surface tension": _surface_tension,
+    "liquid boundary": _liquid_boundary, "relaxation": _relaxation, "shifting": _shifting,
+}
+
+
+def build_models(cfg) -> list:
+    """The scene's models, in :data:`ORDER`: those the table gives the pairs of phases the
+    scene has, and those its sections switch on. Treatments a scene does not need are not
+    built, so they cost nothing."""
+    kinds = phases_present(cfg)
+    treatments = {pair: what for pair, what in INTERACTIONS.items()
+                  if pair[0] in kinds and pair[1] in kinds}
+    wanted = {t for what in treatments.values() for t in what} | set(SCENE_MODELS)
+    models = []
+    for key in ORDER:
+        if key in wanted:
+            m = FACTORIES[key](cfg, treatments)
+            if m is not None:
+                models.append(m)
+    return models
+
+
+__all__ = ["INTERACTIONS", "SCENE_MODELS", "ORDER", "build_models", "check_pairs",
+           "phases_present", "GAS", "LIQUID", "WALL"]
