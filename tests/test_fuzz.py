@@ -34,7 +34,7 @@ def _base() -> dict:
     raw["region"][1]["velocity"] = [0.0, 0.0]
     raw["wall"][0]["lattice"] = "square"
     raw["time"].update(dt_max=1.0, dt_min=1e-9)
-    raw["solver"].update(max_it=1000, atol=1e-50)
+    raw.setdefault("solver", {}).update(max_it=1000, atol=1e-50)
     raw["output"] = {"fields": ["x", "v", "p"], "interval": 0.5, "checkpoint_interval": 1.0}
     raw["physics"] = {"gravity": [0.0, -9.81]}
     raw["surface_tension"] = {"sigma": 0.0, "model": "csf"}
@@ -332,7 +332,7 @@ def test_cli_bad_set_exit_2_one_line(assignment, key, capsys, tmp_path):
 CLI_FILES = {
     "missing_table": (lambda t: t.replace("[ambient]", "[ambiance]"), "ambiance: unknown key"),
     "wrong_type": (lambda t: t.replace("dim = 2", 'dim = "two"'), "scene.dim: must be"),
-    "unknown_key": (lambda t: t.replace("cfl = 0.25", "cfl = 0.25\ncfll = 1"),
+    "unknown_key": (lambda t: t.replace("t_end = 70.0", "t_end = 70.0\ncfll = 1"),
                     "time.cfll: unknown key"),
     "nested_garbage": (lambda t: t.replace("rho = 1000.0", "rho = {a = [[1], {b = 2}]}"),
                        "phase.liquid.rho: must be a number"),

@@ -1,4 +1,8 @@
-"""Error types that map to the documented exit statuses (DESIGN.md, contracts)."""
+"""Error types that map to the documented exit statuses (README, "Errors and exit codes"):
+0 done, 2 bad input, 3 a run that became unstable, 4 a run (or ``validate``) that missed the
+tolerance its scene's ``[reference]`` declares."""
+
+MISSED_REFERENCE = 4
 
 
 class CisphError(Exception):

@@ -21,6 +21,7 @@ import math
 import os
 import shlex
 import signal
+import sys
 import time
 import tomllib
 from pathlib import Path
@@ -29,7 +30,7 @@ import numpy as np
 
 from .config import Config, dumps, from_dict
 from .diagnostics import measure
-from .errors import InputError
+from .errors import MISSED_REFERENCE, InputError
 
 SERIES_COLUMNS = ["t", "R", "P_B", "P_inf", "step", "dt", "ksp_its", "kinetic_energy",
                   "gas_volume", "liquid_volume_drift", "mixing", "gas_umax", "wall_time",
@@ -292,6 +293,10 @@ def _summary(loop: Loop, args) -> dict:
         out["errors"] = compare(ser, problem, cfg.reference.window)
         out["reference"] = cfg.reference.model
         out["window"] = list(cfg.reference.window) if cfg.reference.window else None
+        if cfg.reference.tolerance is not None:
+            from .validate import tolerance_verdict
+            out["tolerance"] = cfg.reference.tolerance
+            out["missed_tolerance"] = tolerance_verdict(out["errors"], cfg.reference, sim.t)
     return out
 
 
@@ -418,7 +423,9 @@ def _loop(loop: Loop, sim, cfg: Config, args, petsc_args: list, out: Path, comm,
         os.replace(tmp, out / "summary.json")
         if not args.quiet:
             _print_summary(summary)
-    return 0
+        if summary.get("missed_tolerance"):
+            print(f"cisph_par: {summary['missed_tolerance']}", file=sys.stderr, flush=True)
+    return MISSED_REFERENCE if summary.get("missed_tolerance") else 0
 
 
 def _lor():

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any, Callable, Mapping, Optional
@@ -18,7 +19,7 @@ from typing import Any, Callable, Mapping, Optional
 import numpy as np
 
 from . import analysis, rp
-from .errors import InputError
+from .errors import MISSED_REFERENCE, InputError
 
 CSV_COLUMNS = ("t", "R", "P_B", "P_inf", "dRdt")
 
@@ -197,6 +198,24 @@ def _print_table(name: str, res: Mapping[str, Any]) -> None:
         print(f"  DFT {k[6:]} peaks: " + ", ".join(f"{f:.4g} ({a:.3g})" for f, a in res[k]))
 
 
+def tolerance_verdict(errors: Mapping[str, Any], reference: Any, t_last: float) -> Optional[str]:
+    """A one-line message when ``e_R`` or ``e_P`` (the relative L2 errors over the reference
+    window, ``e_R_2`` / ``e_P_2``) exceeds the scene's ``reference.tolerance``; None when they
+    do not, when the scene declares no tolerance, or when the run (last time ``t_last``) ended
+    before the window did: the tolerance is declared for the whole window, and errors relative
+    to the excursion of a part of it are not comparable with it."""
+    tol = getattr(reference, "tolerance", None)
+    window = getattr(reference, "window", None)
+    if tol is None or not errors or (window and t_last < window[1] * (1 - 1e-9)):
+        return None
+    bad = [f"{k[:3]} = {errors[k]:.4g}" for k in ("e_R_2", "e_P_2")
+           if not (errors.get(k) is not None and errors[k] <= tol)]
+    if not bad:
+        return None
+    return (f"{' and '.join(bad)} against {reference.model} exceed reference.tolerance = "
+            f"{tol:g}")
+
+
 def cmd_validate(run_dir: str | os.PathLike) -> int:
     """Compare a finished run with its RP reference: table on stdout, ``validation.json``,
     ``fig2.png`` (radius and pressure) and ``fig3.png`` (DFT of ``P_B``) in ``run_dir``."""
@@ -225,4 +244,8 @@ def cmd_validate(run_dir: str | os.PathLike) -> int:
                            title=f"{cfg.scene.name}: DFT of $P_B$")
         written.append(d / "fig3.png")
     print("wrote " + ", ".join(str(p) for p in written))
+    verdict = tolerance_verdict(res, cfg.reference, float(series["t"][-1]))
+    if verdict:
+        print(f"cisph_par: {verdict}", file=sys.stderr, flush=True)
+        return MISSED_REFERENCE
     return 0
