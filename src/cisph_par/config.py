@@ -177,6 +177,7 @@ class Output:
     fields: tuple = ("x", "v", "p", "rho", "phase", "gid")
     interval: Optional[float] = None
     checkpoint_interval: Optional[float] = None
+    diagnostics: tuple = ("bubble", "conservation")   # series.csv groups (diagnostics.py)
 
 
 @dataclass(frozen=True)
@@ -504,10 +505,13 @@ def _optional_sections(raw: dict, dim: int, preset: dict) -> dict:
         "sigma": (_float, ..., _nonneg), "model": (_str, preset["st_model"], _one_of(("csf", "adami", "jump"))),
         "smooth": (_str, "auto", _one_of(("auto", "on", "off")))})
     out = _section(raw, "output", Output, {
-        "fields": (lambda v, n: tuple(_str(x, f"{n}[{k}]") for k, x in enumerate(
-            v if isinstance(v, list) else _bad_list(n, v))), Output.fields, None),
+        "fields": (_strings, Output.fields, None),
         "interval": (_float, None, _positive),
-        "checkpoint_interval": (_float, None, _positive)}) or Output()
+        "checkpoint_interval": (_float, None, _positive),
+        "diagnostics": (_strings, Output.diagnostics, _known(DIAGNOSTIC_NAMES))}) or Output()
+    if ref.model != "none" and "bubble" not in out.diagnostics:
+        raise InputError("output.diagnostics: must include 'bubble' for reference.model = "
+                         f"'{ref.model}' (its errors are of the bubble's R and P_B)")
     phys = _section(raw, "physics", Physics, {"gravity": (_vec(dim), None, None)}) or Physics()
     shift = _section(raw, "shifting", Shifting, {
         "coeff": (_float, 0.05, _shift_coeff), "interval": (_int, 1, _positive),
@@ -519,6 +523,23 @@ def _optional_sections(raw: dict, dim: int, preset: dict) -> dict:
 def _shift_coeff(v):
     # a call damps a mode by 1 - D lambda, lambda h^2 <= 2.74 on the lattice (physics/shifting.py)
     return None if 0.0 <= v < 0.7 else "must be in [0, 0.7): a shifting call is unstable above 0.73"
+
+
+DIAGNOSTIC_NAMES = ("bubble", "conservation")     # diagnostics.DIAGNOSTICS
+
+
+def _strings(v: Any, name: str) -> tuple:
+    return tuple(_str(x, f"{name}[{k}]") for k, x in enumerate(
+        v if isinstance(v, list) else _bad_list(name, v)))
+
+
+def _known(choices):
+    def check(v: tuple):
+        bad = [x for x in v if x not in choices]
+        if bad:
+            return f"unknown {bad[0]!r}, must be among {', '.join(choices)}"
+        return "must not repeat a name" if len(set(v)) != len(v) else None
+    return check
 
 
 def _bad_list(name: str, v: Any):

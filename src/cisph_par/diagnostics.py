@@ -111,8 +111,52 @@ def roughness(sim: Simulation, geom: PairGeom) -> float:
     return math.sqrt(var) / dx
 
 
-def measure(sim: Simulation, geom: PairGeom | None = None) -> dict:
-    """One row of diagnostics (collective: every rank must call it).
+def _bubble(sim: Simulation, geom: PairGeom) -> dict:
+    """The gas's area (volume in 3D), the radius it gives by the reference's geometry
+    (:func:`radius_from_area`), its mean pressure ``P_B``, and :func:`roughness`."""
+    from mpi4py import MPI
+    parts, n = sim.parts, sim.parts.n_owned
+    gas = parts.phase[:n] == GAS
+    vol = parts.m[:n][gas] / parts.rho[:n][gas]
+    area, psum, ngas = sim.comm.allreduce(
+        np.array([np.sum(vol), np.sum(parts.p[:n][gas]), np.count_nonzero(gas)]), MPI.SUM)
+    model = sim.cfg.reference.model
+    return {"R": radius_from_area(model, area, sim.cfg.domain) if ngas else float("nan"),
+            "P_B": psum / ngas if ngas else float("nan"), "gas_volume": area,
+            "roughness": roughness(sim, geom)}
+
+
+def _conservation(sim: Simulation, geom: PairGeom) -> dict:
+    """Kinetic energy, the liquid's volume (the sum of each liquid particle's ``1 / sigma``,
+    its liquid-only number density), ``mixing`` and the largest gas speed component."""
+    from mpi4py import MPI
+    parts, n, comm = sim.parts, sim.parts.n_owned, sim.comm
+    ph = parts.phase[:n]
+    gas, liq = ph == GAS, ph == LIQUID
+    ke = 0.5 * np.sum(parts.m[:n] * np.sum(parts.v[:n] ** 2, axis=1) * (ph != 2))
+    sig_l = liquid_number_density(geom, sim.w0)
+    mixed = (gas | liq) & (other_phase_fraction(parts, geom) > MIXED_FRACTION)
+    vliq, ke, nmix, nfluid = comm.allreduce(
+        np.array([np.sum(1.0 / sig_l[liq]), ke, np.count_nonzero(mixed),
+                  np.count_nonzero(gas | liq)]), MPI.SUM)
+    vmax_gas = comm.allreduce(float(np.max(np.abs(parts.v[:n][gas]), initial=0.0)), MPI.MAX)
+    return {"liquid_volume": vliq, "kinetic_energy": ke,
+            "mixing": nmix / nfluid if nfluid else 0.0, "gas_umax": vmax_gas}
+
+
+# The diagnostics a scene may choose (``[output] diagnostics``): name -> (measure, the
+# series.csv columns it gives). A new scene class (a drop, a front, a rising bubble) adds one
+# function and one entry.
+DIAGNOSTICS = {
+    "bubble": (_bubble, ("R", "P_B", "gas_volume", "roughness")),
+    "conservation": (_conservation, ("kinetic_energy", "liquid_volume_drift", "mixing",
+                                     "gas_umax")),
+}
+
+
+def measure(sim: Simulation, geom: PairGeom | None = None, names: tuple = tuple(DIAGNOSTICS)
+            ) -> dict:
+    """One row of the diagnostics ``names`` (collective: every rank must call it).
 
     ``mixing``: the fraction of the fluid (gas + liquid) particles that are mixed, i.e. whose
     :func:`other_phase_fraction` exceeds ``MIXED_FRACTION`` (a gas particle mostly surrounded
@@ -120,25 +164,9 @@ def measure(sim: Simulation, geom: PairGeom | None = None) -> dict:
     scene in ``config/``. Normalised by all fluid particles, so in the circular scenes one mixed
     particle reads 1/715 at dx 0.1 and 1/2826 at dx 0.05. ``roughness``: :func:`roughness`.
     """
-    from mpi4py import MPI
-    parts, n, comm = sim.parts, sim.parts.n_owned, sim.comm
-    ph = parts.phase[:n]
-    gas, liq = ph == GAS, ph == LIQUID
-    vol = parts.m[:n] / parts.rho[:n]
-    ke = 0.5 * np.sum(parts.m[:n] * np.sum(parts.v[:n] ** 2, axis=1) * (ph != 2))
     if geom is None:
-        geom = sim._geom()
-    sig_l = liquid_number_density(geom, sim.w0)
-    mixed = (gas | liq) & (other_phase_fraction(parts, geom) > MIXED_FRACTION)
-    local = np.array([np.sum(vol[gas]), np.sum(parts.p[:n][gas]), np.count_nonzero(gas),
-                      np.sum(1.0 / sig_l[liq]), ke, np.count_nonzero(mixed),
-                      np.count_nonzero(gas | liq), np.max(np.abs(parts.v[:n][gas]), initial=0.0)])
-    tot = comm.allreduce(local[:7], MPI.SUM)
-    vmax_gas = comm.allreduce(local[7], MPI.MAX)
-    area, psum, ngas, vliq, ke, nmix, nfluid = tot
-    model = sim.cfg.reference.model
-    return {"R": radius_from_area(model, area, sim.cfg.domain) if ngas else float("nan"),
-            "P_B": psum / ngas if ngas else float("nan"), "gas_volume": area,
-            "liquid_volume": vliq, "kinetic_energy": ke,
-            "mixing": nmix / nfluid if nfluid else 0.0, "gas_umax": vmax_gas,
-            "roughness": roughness(sim, geom)}
+        geom = sim.geom()
+    out: dict = {}
+    for name in names:
+        out.update(DIAGNOSTICS[name][0](sim, geom))
+    return out

@@ -32,9 +32,14 @@ from .config import Config, dumps, from_dict
 from .diagnostics import measure
 from .errors import MISSED_REFERENCE, InputError
 
-SERIES_COLUMNS = ["t", "R", "P_B", "P_inf", "step", "dt", "ksp_its", "kinetic_energy",
-                  "gas_volume", "liquid_volume_drift", "mixing", "gas_umax", "wall_time",
-                  "roughness"]
+# the columns every run writes; the scene's diagnostics (``[output] diagnostics``) add theirs
+BASE_COLUMNS = ["t", "P_inf", "step", "dt", "ksp_its", "wall_time"]
+
+
+def series_columns(cfg: Config) -> list:
+    """``series.csv``'s columns for this scene: the base ones, then each diagnostic's."""
+    from .diagnostics import DIAGNOSTICS
+    return BASE_COLUMNS + [c for name in cfg.output.diagnostics for c in DIAGNOSTICS[name][1]]
 
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1)
@@ -83,7 +88,7 @@ class Loop:
         from .io import FieldWriter, SeriesWriter
         self.cfg, self.sim, self.out, self.comm, self.quiet = cfg, sim, out, comm, quiet
         append = sim.t > 0
-        self.series = SeriesWriter(comm, str(out / "series.csv"), SERIES_COLUMNS, append=append,
+        self.series = SeriesWriter(comm, str(out / "series.csv"), series_columns(cfg), append=append,
                                    # keep the row at the checkpoint's own time: it is not redone
                                    t_restart=sim.t * (1 + 1e-12) + 1e-12 if append else None)
         names = [k for k in cfg.output.fields if k in sim.parts.f]
@@ -113,18 +118,17 @@ class Loop:
 
     def output(self, dt: float) -> None:
         sim = self.sim
-        d = measure(sim)
+        d = measure(sim, names=self.cfg.output.diagnostics)
         t0 = time.perf_counter()            # output time: series row + fields, not diagnostics
-        if self.liq_vol0 is None:
-            self.liq_vol0 = d["liquid_volume"]
-        row = {"t": sim.t, "R": d["R"], "P_B": d["P_B"], "P_inf": sim.p_inf.scalar(sim.t),
-               "step": sim.step_no, "dt": dt,
+        if "liquid_volume" in d:
+            if self.liq_vol0 is None:
+                self.liq_vol0 = d["liquid_volume"]
+            d["liquid_volume_drift"] = (d["liquid_volume"] / self.liq_vol0 - 1.0
+                                        if self.liq_vol0 else 0.0)
+        row = {"t": sim.t, "P_inf": sim.p_inf.scalar(sim.t), "step": sim.step_no, "dt": dt,
                "ksp_its": float(np.mean(self.its)) if self.its else 0.0,
-               "kinetic_energy": d["kinetic_energy"], "gas_volume": d["gas_volume"],
-               "liquid_volume_drift": d["liquid_volume"] / self.liq_vol0 - 1.0
-               if self.liq_vol0 else 0.0,
-               "mixing": d["mixing"], "gas_umax": d["gas_umax"],
-               "wall_time": time.perf_counter() - self.t_wall0, "roughness": d["roughness"]}
+               "wall_time": time.perf_counter() - self.t_wall0}
+        row.update({k: d[k] for k in self.series.columns if k in d})
         self.series.write_row(row)
         self.rows.append(row)
         self.its = []
@@ -279,7 +283,7 @@ def _summary(loop: Loop, args) -> dict:
     keys = sorted(tm)                               # the same keys on every rank
     worst = np.array([tm[k] for k in keys] + [loop.t_output], dtype=float)
     comm.Allreduce(MPI.IN_PLACE, worst, op=MPI.MAX)
-    out = {"scene": cfg.scene.name, "scene_file": str(Path(cfg.source).resolve()),
+    out = {"scene": cfg.scene.name, "method": cfg.scene.method, "scene_file": str(Path(cfg.source).resolve()),
            "overrides": list(args.set), "ranks": comm.size, "particles": n_total,
            "steps": sim.step_no, "t_end": sim.t, "wall_time_s": wall,
            "particle_steps_per_s_per_rank": n_total * loop.nsteps / max(wall, 1e-9) / comm.size,
@@ -287,8 +291,10 @@ def _summary(loop: Loop, args) -> dict:
            "output_time_s": float(worst[-1]),
            "timing": {k: float(v) for k, v in zip(keys, worst[:-1])},
            "ksp_its_mean": loop.its_sum / loop.its_n if loop.its_n else None}
+    if loop.rows:       # the scene's diagnostics at the run's last output time
+        out["diagnostics"] = {k: v for k, v in loop.rows[-1].items() if k != "wall_time"}
     problem = problem_from_config(cfg)
-    ser = _whole_series(loop)
+    ser = _whole_series(loop) if problem is not None else None
     if problem is not None and len(ser["t"]):
         out["errors"] = compare(ser, problem, cfg.reference.window)
         out["reference"] = cfg.reference.model
