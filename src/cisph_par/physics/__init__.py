@@ -29,10 +29,8 @@ class PairGeom:
 
     def sum(self, values: np.ndarray) -> np.ndarray:
         """Scatter-add per-pair values (n_pairs,) or (n_pairs, k) onto the owned rows."""
-        if values.ndim == 1:
-            return np.bincount(self.i, weights=values, minlength=self.n_owned)
-        return np.stack([np.bincount(self.i, weights=values[:, k], minlength=self.n_owned)
-                         for k in range(values.shape[1])], axis=1)
+        from .numerics import scatter_sum
+        return scatter_sum(self.i, values, self.n_owned)
 
 
 def make_geom(i, j, x, kernel, h: float, n_owned: int, phi=None, phj=None) -> PairGeom:

@@ -37,6 +37,7 @@ import numpy as np
 
 from .. import GAS, LIQUID
 from . import PairGeom
+from .numerics import scatter_sum, unit as _unit
 
 
 @dataclass(frozen=True)
@@ -89,11 +90,6 @@ def boundary_tables(kernel, h: float, dx: float, dim: int, n: int = 400) -> Boun
     return BoundaryTables(d, C, frac @ row_m, frac @ row_q, d_max)
 
 
-def _unit(v: np.ndarray) -> tuple:
-    norm = np.sqrt(np.sum(v * v, axis=1))
-    return v / np.where(norm > 0, norm, 1.0)[:, None], norm
-
-
 @dataclass
 class LiquidBoundary:
     """Per-step ghost data: ``theta`` per pair (1 off the gas interface), and per owned particle
@@ -127,10 +123,7 @@ class _Sub:
         self.F = g.F[self.idx]
 
     def sum(self, v: np.ndarray) -> np.ndarray:
-        if v.ndim == 1:
-            return np.bincount(self.i, weights=v, minlength=self.n)
-        return np.stack([np.bincount(self.i, weights=v[:, k], minlength=self.n)
-                         for k in range(v.shape[1])], axis=1)
+        return scatter_sum(self.i, v, self.n)
 
 
 def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_full: float,

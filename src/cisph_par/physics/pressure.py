@@ -75,18 +75,14 @@ def corrected_gradient(g: PairGeom, p: np.ndarray, pj: np.ndarray, vol: np.ndarr
     and 0.05: a dx-independent error of the stiffness), against 1.000 +- 0.0015 with ``M_a``.
     Only rows without a free surface in reach use it: there the missing neighbours carry
     ``P_inf``, which a one-sided corrected sum would ignore."""
-    from ..operators import _inv_small
+    from .numerics import correction_matrix, inv_small, scatter_sum
     n, dim = g.n_owned, g.rij.shape[1]
     sel = rows[g.i]
     i = g.i[sel]
     vg = vol[g.j[sel]][:, None] * g.gradw[sel]
     dp = pj[sel] - p[i]
-    D = np.stack([np.bincount(i, weights=dp * vg[:, k], minlength=n) for k in range(dim)], 1)
-    M = np.empty((n, dim, dim))
-    for k in range(dim):
-        for m in range(k, dim):
-            M[:, k, m] = M[:, m, k] = -np.bincount(i, weights=g.rij[sel, k] * vg[:, m],
-                                                   minlength=n)
+    D = scatter_sum(i, dp[:, None] * vg, n)
+    M = correction_matrix(i, g.rij[sel], vg, n)
     out = np.zeros((n, dim))
-    out[rows] = np.einsum("akl,al->ak", _inv_small(M[rows]), D[rows])
+    out[rows] = np.einsum("akl,al->ak", inv_small(M[rows]), D[rows])
     return out

@@ -57,6 +57,7 @@ import numpy as np
 from .. import GAS, LIQUID
 from . import PairGeom, to_all_rows
 from .model import Model
+from .numerics import unit as _unit
 
 
 def concentration_gradient(g: PairGeom, vol: np.ndarray,
@@ -69,15 +70,6 @@ def concentration_gradient(g: PairGeom, vol: np.ndarray,
 def shepard_sum(g: PairGeom, vol: np.ndarray, w0: float) -> np.ndarray:
     """Kernel sum ``sum_b V_b W_ab + V_a W(0)`` over all neighbours, owned rows (n_owned,)."""
     return g.sum(vol[g.j] * g.w) + w0 * vol[:g.n_owned]
-
-
-def _unit(n: np.ndarray, floor: np.ndarray | float) -> Tuple[np.ndarray, np.ndarray]:
-    """Unit vectors of ``n`` and the mask of rows with ``|n| > floor``."""
-    mag = np.sqrt(np.einsum("ak,ak->a", n, n))
-    ok = mag > floor
-    nhat = np.zeros_like(n)
-    nhat[ok] = n[ok] / mag[ok, None]
-    return nhat, ok
 
 
 def _remove(dr: np.ndarray, nhat: np.ndarray, rows: np.ndarray) -> None:

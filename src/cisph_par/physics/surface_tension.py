@@ -51,6 +51,7 @@ import numpy as np
 from .. import LIQUID, WALL
 from . import PairGeom, to_all_rows
 from .model import Model
+from .numerics import correction_matrix, inv_small, unit
 
 EPS_FILTER = 0.01   # Morris (2000): normals with |n| <= eps/h are unreliable; dropped
 
@@ -81,15 +82,6 @@ def interface_normal(g: PairGeom, phase: np.ndarray, vol: np.ndarray,
     return n
 
 
-def _unit(n: np.ndarray, h: float, eps: float):
-    """``nhat`` and the validity mask ``|n| > eps/h`` (Morris' filter)."""
-    mag = np.sqrt(np.einsum("ak,ak->a", n, n))
-    valid = mag > eps / h
-    nhat = np.zeros_like(n)
-    nhat[valid] = n[valid] / mag[valid, None]
-    return nhat, valid
-
-
 def curvature(g: PairGeom, normal: np.ndarray, vol: np.ndarray, h: float,
               eps: float = EPS_FILTER, method: str = "matrix") -> np.ndarray:
     """Curvature ``kappa_a = div(nhat)_a`` on the owned rows, 0 where ``|n_a| <= eps/h``.
@@ -104,7 +96,7 @@ def curvature(g: PairGeom, normal: np.ndarray, vol: np.ndarray, h: float,
     vector over the same neighbours. Sign: ``+1/R`` for a gas bubble of radius ``R`` (2D).
     """
     n_own, dim = g.n_owned, g.rij.shape[1]
-    nhat, valid = _unit(normal, h, eps)
+    nhat, valid = unit(normal, eps / h)       # Morris' filter: |n| > eps / h
     sel = (valid[g.j] & valid[g.i] & _fluid_pairs(g)).astype(float)
     dn = (nhat[g.j] - nhat[g.i]) * (sel * vol[g.j])[:, None]
     kappa = np.zeros(n_own)
@@ -117,13 +109,12 @@ def curvature(g: PairGeom, normal: np.ndarray, vol: np.ndarray, h: float,
     if method != "matrix":
         raise ValueError(f"curvature: unknown method '{method}'")
     G = g.sum(np.einsum("pk,pl->pkl", dn, g.gradw).reshape(len(g.i), dim * dim))
-    M = g.sum(np.einsum("pk,pl->pkl", -(sel * vol[g.j])[:, None] * g.rij, g.gradw)
-              .reshape(len(g.i), dim * dim))
-    G, M = G.reshape(n_own, dim, dim), M.reshape(n_own, dim, dim)
+    M = correction_matrix(g.i, g.rij, (sel * vol[g.j])[:, None] * g.gradw, n_own)
+    G = G.reshape(n_own, dim, dim)
     eig = np.linalg.eigvalsh(M)[:, 0] if n_own else np.zeros(0)
     good = valid[:n_own] & (eig > 0.05 * np.maximum(np.trace(M, axis1=1, axis2=2) / dim, 1e-300))
     Minv = np.zeros_like(M)
-    Minv[good] = np.linalg.inv(M[good])
+    Minv[good] = inv_small(M[good])
     # near-singular M (a valid row with few, e.g. collinear, valid neighbours): no matrix
     # inverse; the plain divergence normalised by tr(M)/d = sum N V r |W'| / d instead (the
     # reproducing form of Adami et al.)
