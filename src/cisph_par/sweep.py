@@ -8,10 +8,11 @@ import argparse
 import json
 import math
 import os
+import sys
 from pathlib import Path
 
 from . import config
-from .errors import InputError
+from .errors import MISSED_REFERENCE, InputError
 
 
 def _floats(text: str, name: str) -> list:
@@ -66,12 +67,14 @@ def plot(rows: list, path: Path, title: str) -> None:
 
 
 def cmd_sweep(cfg: config.Config, args, petsc_args: list, comm) -> int:
-    """Run the scene at every ``--dx`` (and ``--rtol``); print and write the table and plot."""
+    """Run the scene at every ``--dx`` (and ``--rtol``); print and write the table and plot.
+    Exit status 4 when a run missed the scene's ``reference.tolerance`` (the table is written
+    all the same)."""
     from .runner import run
     dxs = _floats(args.dx, "dx")
     rtols = _floats(args.rtol, "rtol") if args.rtol else [cfg.solver.rtol]
     out = Path(args.out or f"runs/{cfg.scene.name}_sweep")
-    rows = []
+    rows, missed = [], []
     for rtol in rtols:
         for dx in sorted(dxs, reverse=True):
             sets = list(args.set) + [f"scene.dx={dx!r}", f"solver.rtol={rtol!r}"]
@@ -80,7 +83,8 @@ def cmd_sweep(cfg: config.Config, args, petsc_args: list, comm) -> int:
             ns = argparse.Namespace(out=str(run_dir), set=sets, restart=None, quiet=args.quiet)
             if comm.rank == 0:
                 print(f"sweep: dx = {dx:g}, rtol = {rtol:.0e} -> {run_dir}", flush=True)
-            run(sub, ns, petsc_args, comm)
+            if run(sub, ns, petsc_args, comm) == MISSED_REFERENCE:
+                missed.append(f"dx = {dx:g}, rtol = {rtol:.0e}")
             if getattr(ns, "stopped", False):     # a signal stopped it: no summary to read
                 if comm.rank == 0:
                     print(f"sweep: stopped during dx = {dx:g}; finished runs are in {out}")
@@ -97,4 +101,7 @@ def cmd_sweep(cfg: config.Config, args, petsc_args: list, comm) -> int:
         (out / "sweep.md").write_text(text + "\n")
         (out / "sweep.json").write_text(json.dumps(rows, indent=2))
         plot(rows, out / "sweep.png", f"{cfg.scene.name}: speed against error")
-    return 0
+        if missed:
+            print(f"cisph_par: missed reference.tolerance at {'; '.join(missed)}",
+                  file=sys.stderr, flush=True)
+    return MISSED_REFERENCE if missed else 0
