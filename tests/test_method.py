@@ -133,3 +133,10 @@ def test_a_scene_chooses_its_diagnostics(tmp_path):
     assert "mixing" in json.loads((out / "summary.json").read_text())["diagnostics"]
     with pytest.raises(config.InputError, match="output.diagnostics"):
         config.load(scene, ('output.diagnostics=["conservation"]',))   # RP needs the bubble
+
+
+def test_sweep_exits_4_when_a_run_misses_the_tolerance(tmp_path):
+    rc = main(["sweep", str(PLANAR), "--dx", "0.1", "--out", str(tmp_path / "sw"), "--quiet",
+               "--set", "time.t_end=1", "--set", "reference.window=[0.0, 1.0]",
+               "--set", "reference.tolerance=1e-9"])
+    assert rc == 4 and (tmp_path / "sw" / "sweep.md").is_file()
