@@ -5,9 +5,10 @@ Importing the package does not import PETSc; only the PPE and the options do.
 import os as _os
 
 # One BLAS thread per MPI rank: the step calls LAPACK only on tiny (2x2, 3x3) batches, and
-# OpenBLAS's own threads spin against the ranks (and anything else on the cores): a curvature
-# pass took 50 ms instead of 0.3 ms on a shared 2-core machine. Set before numpy loads when the
-# package is imported first (python -m cisph_par); a user's own setting wins.
+# OpenBLAS's own threads spin against the ranks (and anything else on the cores), which slows
+# the curvature pass many times over (docs/validation.md, "Surface tension and shifting in a
+# step"). Set before numpy loads when the package is imported first (python -m cisph_par); a
+# user's own setting wins.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     _os.environ.setdefault(_var, "1")
 

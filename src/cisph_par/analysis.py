@@ -218,9 +218,9 @@ def asymmetry(x: np.ndarray, v: np.ndarray, partner: np.ndarray, fold: int,
               center=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
     """Per point ``a`` with a partner ``b`` (:func:`rotation_partner`, the rows in the order of
     its ``x0``, e.g. sorted by global id): ``|T(x_a - c) - (x_b - c)|`` and ``|T v_a - v_b|``, ``T``
-    the turn. Both are zero while a run keeps its packing's symmetry; round-off puts them near
-    1e-10, and their growth shows when and where an instability breaks it. NaN without a
-    partner."""
+    the turn. Both are zero, up to round-off, while a run keeps its packing's symmetry, and
+    their growth shows when and where an instability breaks it (docs/validation.md, "100:1 at
+    `dx = 0.025`: symmetry and late growth"). NaN without a partner."""
     T = _turn(fold)
     c = np.asarray(center, dtype=float)
     ok = partner >= 0

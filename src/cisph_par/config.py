@@ -157,7 +157,8 @@ class SurfaceTension:
     model: str = "jump"
     # the |n|-weighted average of the curvature (surface_tension.smooth_curvature); "auto":
     # on for the body-force models, off for "jump", which carries each row's own estimate to
-    # the interface point (smoothing first centres it there already: 2-5% low on rings)
+    # the interface point; the average already centres it there, so smoothing and carrying
+    # both make the jump low (docs/validation.md, "Smoothing the jump model's curvature")
     smooth: str = "auto"
 
     @property

@@ -21,14 +21,11 @@ if TYPE_CHECKING:
     from .particles import Particles
 
 # A fluid particle is "mixed" when more than this share of its kernel support (volume-weighted,
-# itself left out) is the other phase. Calibrated in 2D on the scenes in config/ at dx 0.1 and
-# 0.05, where no ordered interface reaches it: the first row of a flat interface reads 0.32 on
-# either side; the circular bubble (R0 = 0.5, also at any R0 >= 3 dx) at most 0.61 on the gas
-# side (a staircase corner; curvature puts the whole outer row above the old threshold 0.5) and
-# 0.56 on the liquid side; runs at dx 0.1 stay at or below 0.60 (laplace_static to t = 15,
-# circular_rp_10 to t = 30). A gas particle moved out of the circle reads 0.68-0.84 half a
-# spacing past its radius and 0.88-0.97 one spacing past; isotropic noise of 0.1 dx on every
-# particle stays below 0.73. Below R0 = 3 dx an ordered row can pass 0.75 (0.80 at R0 = 2.5 dx).
+# itself left out) is the other phase. Why 0.75: on the 2D lattices of the scenes in config/
+# no ordered interface row reaches it (a flat interface's first row reads 0.32, a circular
+# bubble's at most 0.61 for R0 >= 3 dx; curvature lifts its outer row above 0.5), while a gas
+# particle moved half a spacing out of the circle reads 0.68 or more. Below R0 = 3 dx
+# an ordered row can pass it. The calibration: docs/validation.md, "Mixing and roughness".
 MIXED_FRACTION = 0.75
 # Interface particles: gas particles with a liquid particle closer than this many dx. The kernel
 # support (2.6 dx at h = 1.3 dx) reaches the second gas row. On the initial lattices the nearest
@@ -83,9 +80,9 @@ def roughness(sim: Simulation, geom: PairGeom) -> float:
     ``sqrt(mean (d - mean d)^2) / dx``. Planar: the same with ``d`` the last coordinate (the
     fitted interface is the plane at the mean height). Collective; sums reduced over ranks.
 
-    At t = 0 (dx 0.1 and 0.05) the planar scenes read 0, the ring-filled circle of the
-    circular scenes 0.016-0.03 after its settling (0 before; dx 0.1-0.025), and a
-    lattice-filled circle 0.23 and 0.26 (its staircase). A gas particle that sinks more than
+    An ordered flat interface reads 0, a ring-filled circle 0 before its settling, a
+    lattice-filled circle the spread of its staircase (the values at t = 0:
+    docs/validation.md, "Mixing and roughness"). A gas particle that sinks more than
     about 0.13 dx behind the row facing the liquid leaves the interface set rather than
     adding to the deviation; a gas particle deep in the liquid (see ``mixing``) is in the
     set and adds its full distance.

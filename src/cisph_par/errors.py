@@ -1,6 +1,6 @@
-"""Error types that map to the documented exit statuses (README, "Errors and exit codes"):
-0 done, 2 bad input, 3 a run that became unstable, 4 a run (or ``validate``) that missed the
-tolerance its scene's ``[reference]`` declares."""
+"""Error types and the exit statuses they map to: 0 done, 2 bad input, 3 a run that became
+unstable, 4 a run (or ``validate``) that missed the tolerance its scene's ``[reference]``
+declares. One status per kind of failure, so a script or a batch system can tell them apart."""
 
 MISSED_REFERENCE = 4
 

@@ -126,8 +126,9 @@ class Simulation:
         (``v <- v exp(-dt / tau)``, ``tau = duration / 8``); then the clock, the step count and
         all velocities go back to 0 (and the gas masses are calibrated again when the scene
         asks). Why: the two lattices meet with a gap that is not the gap the pair forces hold,
-        so a lattice-filled bubble's gas rows move into it in the first acoustic times, the
-        bubble pressure drops by ~1% (R/dx = 5-10) and the bubble rings. Returns the steps."""
+        so without settling the gas rows move into it in the first acoustic times, the bubble
+        pressure drops and the bubble rings (docs/validation.md, "The circular bubble: starting
+        in equilibrium"). Returns the steps."""
         parts, law = self.parts, self.gas_law
         self.settling, steps, t = True, 0, 0.0
         tau = duration / 8.0

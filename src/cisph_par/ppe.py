@@ -1,7 +1,7 @@
 """The pressure Poisson solve: a distributed PETSc AIJ matrix and one KSP (prefix ``ppe_``).
 
 The caller assembles the owned liquid rows as a local CSR with global column numbers (rows
-are numbered contiguously per rank by an exscan, DESIGN.md "Parallel design"). This module
+are numbered contiguously per rank by an exscan of the local row counts). This module
 turns it into an MPIAIJ matrix with exact preallocation, keeps that matrix while the
 sparsity pattern is unchanged (only the values are rewritten), and solves with the last
 pressure as the initial guess. A solve that does not converge raises ``UnstableRun``.

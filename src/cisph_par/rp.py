@@ -130,7 +130,9 @@ def _acceleration(problem: RPProblem) -> Callable[[float, float, float], float]:
 
 
 def _default_dt(problem: RPProblem) -> float:
-    """A step resolving both the natural and the forcing period by 2000 steps (RK4 error ~1e-12)."""
+    """A step resolving both the natural and the forcing period by 2000 steps, so that the
+    reference's own error is negligible against any run's (docs/validation.md, "How the numbers
+    were measured")."""
     periods = [1.0 / natural_frequency(problem, damped=False)]
     if problem.p_inf.frequency is not None:
         periods.append(problem.p_inf.period)
@@ -240,7 +242,8 @@ def natural_frequency(problem: RPProblem, damped: bool = True) -> float:
 
 
 def planar_gas_inertia_frequency(R0: float, H: float, rho_L: float, rho_g: float, c: float) -> float:
-    """Planar bubble with gas inertia (not in the paper; DESIGN.md): smallest root of ``x tan x = mu``.
+    """Planar bubble with gas inertia (not in the paper; docs/method.md, "The references, and
+    the paper's slips"): smallest root of ``x tan x = mu``.
 
     The gas column ``0 < y < R0`` (wall at 0) carries a linear acoustic standing wave
     ``p' = A cos(k y)``; the slab obeys ``rho_L H X'' = p'(R0)``. Then ``x = omega R0 / c`` solves

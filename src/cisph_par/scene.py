@@ -122,11 +122,11 @@ def _in_polygon(v: np.ndarray, x: np.ndarray) -> np.ndarray:
     return res
 
 
-# every ring's point count is a multiple of this, so the packing has its 6-fold rotational
-# symmetry: with free counts (3, 9, 16, 22, ... in a disc) and every ring starting at angle 0,
-# the packing seeded the bubble's low shape modes, and modes 2 and 3 (capillary periods about
-# 29 and 14 at R = 0.5, S = 1, rho_L = 1000) rang up with the forcing of period 30: at 100:1,
-# dx 0.025, the interface roughness doubled near each maximum radius (0.037 -> 0.082 dx)
+# every ring's point count is a multiple of this, so the packing has 6-fold rotational
+# symmetry and seeds no shape mode below 6. Free counts (3, 9, 16, 22, ... in a disc, every ring
+# starting at angle 0) seed modes 2 and 3, whose capillary periods at R = 0.5 sit at the
+# forcing period and its half, so they ring up (docs/validation.md, "The circular bubble:
+# starting in equilibrium")
 RING_FOLD = 6
 
 
@@ -153,8 +153,8 @@ def rings(center, r_inner: float, r_outer: float, dx: float) -> tuple[np.ndarray
     every other ring turned by half a step (a staggered packing with 6-fold symmetry). Each
     point carries its ring's area ``2 pi r_k dr / n_k``, so the areas add up to the shape's
     exactly and the boundary circles are smooth: a lattice-filled circle's staircase puts its
-    interface rows up to ``dx/2`` off the circle (roughness 0.26 dx), which the curvature and
-    the interface rows' densities see.
+    interface rows up to ``dx/2`` off the circle, which the curvature and the interface rows'
+    densities see (docs/validation.md, "Mixing and roughness").
     """
     radii, dr = _ring_radii(r_inner, r_outer, dx)
     c = np.asarray(center, float)

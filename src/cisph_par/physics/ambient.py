@@ -31,7 +31,8 @@ class AmbientPressure:
                                                  / self.period)
 
     def scalar(self, t: float) -> float:
-        """Scalar form for the RK4 loop and the step (math.sin is ~10x cheaper than numpy)."""
+        """Scalar form for the RK4 loop and the step (math.sin is much cheaper than numpy on a
+        scalar: docs/validation.md, "The whole step")."""
         if self.amplitude == 0.0 or not math.isfinite(self.period):
             return self.p0
         return self.p0 + self.amplitude * math.sin(2.0 * math.pi * t / self.period)

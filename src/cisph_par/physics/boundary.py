@@ -3,12 +3,13 @@
 Why: with the gas pressures taken at the gas particles' own positions, and the missing kernel
 support at the free surface taken at ``P_inf``, the liquid's pressure field is flat beyond both
 boundaries. The PPE then places its Dirichlet data up to a kernel radius too far out, and the
-eq. 6 gradient in the boundary rows smooths a kinked field: the planar slab felt 0.969 (dx 0.1)
-and 0.984 (dx 0.05) of the force ``(P_B - P_inf)`` per area, a first-order deficit that made the
-1000:1 ring-down 2.9% slow. The remedy is the ghost-fluid idea (Fedkiw et al. 1999, Gibou et
-al. 2002) in SPH form: a neighbour ``b`` beyond a boundary at distance ``d_a`` from ``a`` (along
-the normal ``n_a``, with ``s_b = n_a . (r_b - r_a) > d_a``) is given the value of the liquid's
-own field extrapolated linearly through the boundary value ``p_I``::
+eq. 6 gradient in the boundary rows smooths a kinked field: the planar slab feels less than the
+force ``(P_B - P_inf)`` per area, a first-order deficit that slows its oscillation
+(docs/validation.md, "Ghost values against the penalty boundary" and "Planar ring-down"). The
+remedy is the ghost-fluid idea (Fedkiw et al. 1999, Gibou et al. 2002) in SPH form: a
+neighbour ``b`` beyond a boundary at distance ``d_a`` from ``a`` (along the normal ``n_a``,
+with ``s_b = n_a . (r_b - r_a) > d_a``) is given the value of the liquid's own field
+extrapolated linearly through the boundary value ``p_I``::
 
     p_ghost_b = p_a + (p_I - p_a) / theta_ab,      theta_ab = d_a / s_b  (<= 1).
 
@@ -141,8 +142,8 @@ def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_fu
     total = q.sum(vw) + self_w
     gas_j = q.phj == GAS
     # the liquid's own share of a full kernel sum: the interface then sits half a spacing past
-    # the liquid's last row whatever the gas's compression (the share of the present sum moved
-    # it with the gas's lattice: 1.2% of the slope at 6% compression)
+    # the liquid's last row whatever the gas's compression (the share of the present sum moves
+    # it with the gas's lattice: docs/validation.md, "Ghost values against the penalty boundary")
     colour = (q.sum(np.where(gas_j, 0.0, vw)) + self_w) / sigma0
     n_gas, _ = _unit(q.sum(np.where(gas_j, vj, 0.0)[:, None] * q.gradw))
     n_fs, _ = _unit(-q.sum(vj[:, None] * q.gradw))
@@ -178,12 +179,12 @@ def interface_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, dx: floa
         p_a <- sum_b V_b W_ab p_b / sum_b V_b W_ab,   b gas with n_a . (r_b - r_a) < -dx/2,
 
     ``n_a`` the direction of the liquid. Why: that row's summation density is the one sum with a
-    kernel cut by the interface, and its response to the gas's compression is off (0.90 of the
-    geometric change for a uniformly stretched column, against 0.96-0.998 one row deeper,
-    depending on the density kernel), and the liquid's PPE weighs it most. The row is the gas
-    particles whose kernel sum is more than ``share`` liquid (0.2 on a flat lattice, the next
-    row 0.005). The average is of zeroth order: in a gas with a pressure gradient ``G`` it is off
-    by about ``G * 1.5 dx``, which the light gas (at most 10:1 here) keeps small.
+    kernel cut by the interface, so it follows the gas's compression less than the rows behind
+    it (docs/validation.md, "The interface row and the bulk band"), and the liquid's PPE weighs
+    it most. The row is the gas particles whose kernel sum is more than ``share`` liquid (0.2
+    on a flat lattice, the next row 0.005). The average is of zeroth order: in a gas with a
+    pressure gradient ``G`` it is off by about ``G * 1.5 dx``, which the light gas (at most
+    10:1 here) keeps small.
     """
     n = g.n_owned
     q = _Sub(g, g.phi == GAS)
@@ -219,12 +220,11 @@ def bulk_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, exchange,
     Shepard average of its gas neighbours outside both; then ``near`` that of its ``next``
     neighbours' new values. Why: under the symmetric eq. 1 with its background pressure, the
     gas rows next to another phase's lattice settle with pressures off the bulk by a fixed
-    fraction of the compression (planar 1000:1 at 6.8% compression: +0.018, -0.009, +0.003 in
-    rows 2-4 against the bulk's 1.46 over-pressure, the same at dx 0.1 and 0.05), and the
-    liquid, which reads them as its Dirichlet values, felt a gas 0.5-0.6% too stiff at every
-    resolution. The bulk's own error (the rows at the wall and the interface hold their
-    volume) falls with ``dx``. The average is of zeroth order: in a gas with a pressure gradient
-    ``G`` it is off by about ``G`` times 4-5 spacings, which falls with ``dx`` too.
+    fraction of the compression, and the liquid, which reads them as its Dirichlet values,
+    then feels a gas too stiff at every resolution (docs/validation.md, "The interface row and
+    the bulk band"). The bulk's own error (the rows at the wall and the interface hold their
+    volume) falls with ``dx``. The average is of zeroth order: in a gas with a pressure
+    gradient ``G`` it is off by about ``G`` times 4-5 spacings, which falls with ``dx`` too.
 
     ``exchange``: owned-row values -> owned + ghost rows (a halo refresh); three per call.
     """
@@ -277,7 +277,9 @@ def curvature_at_interface(kappa: np.ndarray, d: np.ndarray, gas_side: np.ndarra
 
         kappa_I = kappa / (1 + s kappa d / (dim - 1)),   s = +1 gas side, -1 liquid side.
 
-    (Without it the gas row next to a bubble of 10 spacings' radius carried a 6% larger jump.)"""
+    Why: uncarried, the gas row's curvature is that of a circle ``d`` smaller, and the jump it
+    carries is too large by about ``d/R`` (docs/validation.md, "Smoothing the jump model's
+    curvature")."""
     s = np.where(gas_side, 1.0, -1.0)
     return kappa / np.maximum(1.0 + s * kappa * d / (dim - 1), 0.5)
 

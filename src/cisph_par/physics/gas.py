@@ -15,17 +15,18 @@ def gas_density(g: PairGeom, m: np.ndarray, vol: np.ndarray, w0: float,
     ``rho_a = (m_a W(0) + sum_{b gas} m_b W_ab) / (sigma_0 - sum_{b non-gas} V_b W_ab)``, with
     ``sigma_0 = sum_b V_b W_ab`` over a full lattice (self included). Why not the paper's
     options: summation over all phases, and continuity, both read the gas next to the wall and
-    the liquid about 1.2% low, independent of ``dx`` (docs/method.md), which is ~15% of
-    the over-pressure that drives the slab. Dividing by the kernel fraction the gas actually
-    fills removes that bias. Returned for every owned particle; only gas rows are meaningful.
+    the liquid low by a fixed fraction, independent of ``dx``, a sizeable part of the
+    over-pressure that drives the slab. Dividing by the kernel fraction the gas actually fills
+    removes that bias (docs/method.md, "Gas density"; docs/validation.md, "The summed gas
+    density under compression"). Returned for every owned particle; only gas rows are
+    meaningful.
 
     ``w`` (per pair, optional; ``w0`` and ``sigma0`` must match it): the values of a separate
     density kernel. Why: a sum's lattice error changes with the spacing, so the summed density
-    does not follow a compression exactly. For a staggered lattice stretched along one axis, with
-    the cut-off ``2.6 dx``, the density changes by 0.964 of the geometric change with Wendland C2
-    (``h = 1.3 dx``), 1.024 with the cubic spline and 0.9975 with the quintic spline
-    (``h = 0.867 dx``); isotropic compression 0.975 / 1.020 / 0.998. That factor is the gas's
-    stiffness: Wendland C2 made the 1000:1 ring-down 1.5% slow. See :func:`density_kernel`.
+    does not follow a compression exactly, and the factor by which it follows is the gas's
+    stiffness. Of the three kernels the quintic spline follows it most closely
+    (docs/validation.md, "The summed gas density under compression"). See
+    :func:`density_kernel`.
     """
     n = g.n_owned
     w = g.w if w is None else w
@@ -45,7 +46,8 @@ def density_kernel(name: str, dim: int, rc: float):
 
 
 def isothermal_pressure(rho: np.ndarray, c: float) -> np.ndarray:
-    """Eq. 5: ``p = rho c^2``."""
+    """Eq. 5: ``p = rho c^2``. The paper's gas is isothermal, so its pressure is proportional
+    to its density, ``c`` the isothermal sound speed."""
     return rho * (c * c)
 
 
@@ -100,8 +102,8 @@ class GasLaw(Model):
 
         Why: the summation of a ring packing, or of a lattice-filled circle's staircase, is not
         the staggered lattice's whose sum divides it: uncalibrated, the rings at the interface
-        and at the centre start off ``rho_0`` (a lattice-filled circle's corner rows by up to
-        40% at R/dx = 5), so the bubble starts out of equilibrium and rings."""
+        and at the centre start off ``rho_0``, so the bubble starts out of equilibrium and rings
+        (docs/validation.md, "The circular bubble: starting in equilibrium")."""
         from mpi4py import MPI
         parts, n = sim.parts, sim.parts.n_owned
         gas = parts.phase[:n] == GAS

@@ -32,8 +32,9 @@ class PressureRow(SeenRow):
     """``interface_row = "pressure"``: that row takes that pressure in every use (the gas's own
     momentum, the wall, ``P_B``), and the liquid sees it as it is.
 
-    Why: with the liquid alone seeing the replacement, the liquid pushed the row into the gas
-    and the rows behind it followed a compression 1% stiffer than geometric."""
+    Why: with the liquid alone seeing the replacement, the liquid pushes the row into the gas
+    and the rows behind it follow a compression stiffer than geometric (docs/validation.md,
+    "The interface row and the bulk band")."""
 
     name = "interface row (pressure)"
 
@@ -54,7 +55,8 @@ class BulkBand(PressureRow):
 
     Why: under the symmetric eq. 1 the gas rows next to the liquid's lattice settle off the
     bulk by a fixed fraction of the compression, and the liquid, which reads them as Dirichlet
-    values, felt a gas too stiff at every resolution."""
+    values, would feel a gas too stiff at every resolution (docs/method.md, "The interface row
+    and the bulk band")."""
 
     name = "interface row (bulk)"
 

@@ -40,7 +40,9 @@ def correction_matrix(i: np.ndarray, rij: np.ndarray, vgrad: np.ndarray, n: int)
 
 
 def inv_small(M: np.ndarray) -> np.ndarray:
-    """Inverse of stacked 1x1/2x2/3x3 matrices by the adjugate (np.linalg.inv is ~10x slower)."""
+    """Inverse of stacked 1x1/2x2/3x3 matrices by the adjugate, ``M^{-1} = adj(M) / det(M)``
+    (faster than np.linalg.inv on batches of hundreds to thousands: docs/validation.md, "The
+    whole step")."""
     d = M.shape[-1]
     if d == 1:
         return 1.0 / M

@@ -52,7 +52,7 @@ def phases_present(cfg) -> tuple:
 
 def check_pairs(phi, phj) -> None:
     """InputError when the neighbour list holds a pair of phases without a treatment
-    (the liquid against a wall, today: to the liquid a wall would look like a free surface)."""
+    (the liquid against a wall: to the liquid a wall would look like a free surface)."""
     import numpy as np
     known = np.zeros((3, 3), bool)
     for (a, b) in INTERACTIONS:

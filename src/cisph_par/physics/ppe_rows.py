@@ -10,10 +10,11 @@ Row ``a`` (sign fixed to a positive diagonal, ``A = -L``)::
 Liquid neighbours are unknowns; gas (and wall) neighbours are known, Dirichlet, values.
 Departures from the paper, each argued in docs/method.md: eq. 3's right side has the wrong sign
 under our ``r_ab``/``u_ab`` convention; its ``kappa`` minus the density-weighted sum is not zero
-next to the gas (``-0.32 kappa`` at 1000:1), so the penalty here is the *geometric* missing
-support, which vanishes wherever the support is full; and the pair weight uses the liquid's
-own density, ``2/rho_L`` instead of ``4/(rho_a + rho_b)``, because the liquid's velocity update
-is ``-grad p / rho_L`` on both sides of every pair, and the projection must match it.
+next to the gas (docs/validation.md, "Ghost values against the penalty boundary"), so the
+penalty here is the *geometric* missing support, which vanishes wherever the support is full;
+and the pair weight uses the liquid's own density, ``2/rho_L`` instead of
+``4/(rho_a + rho_b)``, because the liquid's velocity update is ``-grad p / rho_L`` on both
+sides of every pair, and the projection must match it.
 """
 from __future__ import annotations
 
@@ -92,11 +93,11 @@ def density_relaxation(sigma: np.ndarray, sigma0: np.ndarray, tau: float) -> np.
     number density back to its initial value over the time ``tau``.
 
     Why: the projection makes the velocity divergence-free but has no memory of positions, so
-    round-off and interface errors accumulate as a slow drift (the liquid row next to the gas
-    detached from the rest by up to two spacings in the second forcing period of the planar
-    bubble). Where the liquid is compressed (``sigma > sigma_0``) the target is an outflow.
-    Liquid-only sums make the reference valid at the gas interface and the free surface too,
-    for as long as their shape holds (the planar slab; a bubble that stays round).
+    round-off and interface errors accumulate as a slow drift, up to the liquid row next to the
+    gas detaching from the rest (docs/validation.md, "Stability over two forcing periods").
+    Where the liquid is compressed (``sigma > sigma_0``) the target is an outflow. Liquid-only
+    sums make the reference valid at the gas interface and the free surface too, for as long
+    as their shape holds (the planar slab; a bubble that stays round).
     """
     return (sigma - sigma0) / (sigma0 * tau)
 

@@ -70,11 +70,11 @@ def corrected_gradient(g: PairGeom, p: np.ndarray, pj: np.ndarray, vol: np.ndarr
     ``p_b`` the values ``a`` sees (``pj`` per pair: ghost-extrapolated for gas neighbours).
     Exact for a linear field on any neighbour set. Why: a liquid row next to the gas has a full
     support, but the gas half of it is the gas's lattice, which the gas's compression changes;
-    the plain sum divided by the liquid lattice's moment ``m`` then gave the slab a force per
-    over-pressure of 1.008 at R = 2.33 and 0.991 at R = 2.72 (planar 1000:1, the same at dx 0.1
-    and 0.05: a dx-independent error of the stiffness), against 1.000 +- 0.0015 with ``M_a``.
-    Only rows without a free surface in reach use it: there the missing neighbours carry
-    ``P_inf``, which a one-sided corrected sum would ignore."""
+    the plain sum divided by the liquid lattice's moment ``m`` then gives the slab a force per
+    over-pressure that follows the gas's state, an error of the stiffness that does not fall
+    with ``dx`` (docs/validation.md, "The corrected gradient next to the gas"). Only rows
+    without a free surface in reach use it: there the missing neighbours carry ``P_inf``,
+    which a one-sided corrected sum would ignore."""
     from .numerics import correction_matrix, inv_small, scatter_sum
     n, dim = g.n_owned, g.rij.shape[1]
     sel = rows[g.i]

@@ -45,8 +45,9 @@ The square lattice is a fixed point but not a stable one: its shear mode at ``k 
 
 Parallel use: inputs on owned + ghost rows, output on owned rows; one halo refresh inside
 (``grad C`` for the smoothed normal, the ``exchange`` argument). Limits: the Shepard test is
-noisy (at 0.1 dx disorder ~5% of interior rows read below 0.95 and lose a component), and
-the second row under a free surface is not flagged (0.995 sigma0) and is drawn ~6% closer.
+noisy (in a disordered bulk some interior rows read below ``surface_frac`` and lose a
+component), and the second row under a free surface is not flagged (0.995 sigma0 on the
+lattice) and is drawn closer (docs/validation.md, "Particle shifting").
 """
 from __future__ import annotations
 

@@ -29,13 +29,13 @@ over the *valid* neighbours only,
 
 ``N_b = 1`` where ``|n_b| > eps/h``. Morris (2000, eq. 20) instead normalises by the kernel sum
 over valid neighbours; the matrix makes the divergence exact for any linear ``nhat`` even where
-the band of valid normals truncates the support, which is what ``kappa = 1/R`` within a few %
-at ``R/dx = 10`` needs (the reproducing divergence reads ~8% high there). Rows whose ``M_a``
-is near singular (smallest eigenvalue < 0.05 tr(M)/d) fall back to the reproducing form.
+the band of valid normals truncates the support (the two forms compared: docs/validation.md,
+"Smoothing the jump model's curvature"). Rows whose ``M_a`` is near singular (smallest
+eigenvalue < 0.05 tr(M)/d) fall back to the reproducing form.
 
-Curvature smoothing (:func:`smooth_curvature`, on by default): the staircase of a lattice
-circle makes the raw ``kappa`` scatter by ~1/R from row to row at ``R/dx = 10``; an
-``|n|``-weighted kernel average over both sides of the interface halves the scatter.
+Curvature smoothing (:func:`smooth_curvature`, on for the body-force models): the staircase
+of a lattice circle makes the raw ``kappa`` scatter by ~1/R from row to row; an
+``|n|``-weighted kernel average over both sides of the interface reduces the scatter.
 
 Parallel use: ``n`` is computed on owned rows, the curvature needs ``nhat`` on ghost rows too,
 so a halo exchange of ``n`` sits between the two passes, and one of the raw ``kappa`` before
@@ -134,11 +134,12 @@ def smooth_curvature(g: PairGeom, kappa: np.ndarray, normal: np.ndarray, vol: np
         kbar_a = sum_b N_b V_b |n_b| kappa_b W_ab / sum_b N_b V_b |n_b| W_ab   (b = a included)
 
     ``kappa``, ``normal`` on all rows (owned + ghost). The lattice staircase makes the raw
-    ``div(nhat)`` scatter by O(1/R) from row to row at ``R/dx = 10``; the average halves the
-    scatter, and, since it spans both sides of the interface, puts the same ``~1/R`` on the gas
-    and the liquid rows (each side alone is biased by ``1/r`` at its mean distance: the
-    liquid rows alone give ``~0.9/R``, which matters for :func:`adami_accel`, whose force sits
-    on the liquid side at high ratios). ``w0 = W(0, h)`` adds the self term; ``None`` omits it.
+    ``div(nhat)`` scatter by O(1/R) from row to row; the average reduces the scatter, and,
+    since it spans both sides of the interface, puts the same ``~1/R`` on the gas and the
+    liquid rows (each side alone is biased by ``1/r`` at its mean distance, low on the liquid
+    side, which matters for :func:`adami_accel`, whose force sits on the liquid side at high
+    ratios; docs/validation.md, "Smoothing the jump model's curvature"). ``w0 = W(0, h)`` adds
+    the self term; ``None`` omits it.
     Invalid rows stay 0.
     """
     n_own = g.n_owned
@@ -214,10 +215,11 @@ def adami_accel(g: PairGeom, phase: np.ndarray, vol: np.ndarray, rho: np.ndarray
     direction; its magnitude is what Morris' filter needs — the weighted gas normal at 1000:1
     would fall below ``eps/h`` and leave the liquid rows with a one-sided divergence), then
     :func:`smooth_curvature` (``smooth``), which matters more here than for the CSF: at high
-    ratios the force sits on the liquid rows, whose own ``div(nhat)`` is ``~1/r > R``, i.e.
-    ~10-25% low at ``R/dx = 10``. Adami's own reproducing divergence (eq. 20) is
-    ``method="reproducing"``; on these lattices it reads ~7-10% high, the matrix form ~2%.
-    Arguments as :func:`csf_accel`; ``return_parts`` returns ``(acc, gradC, kappa)``.
+    ratios the force sits on the liquid rows, whose own ``div(nhat)`` is ``~1/r`` with
+    ``r > R``, too low. Adami's own reproducing divergence (eq. 20) is
+    ``method="reproducing"``; on these lattices it reads higher than the matrix form
+    (docs/validation.md, "Smoothing the jump model's curvature"). Arguments as
+    :func:`csf_accel`; ``return_parts`` returns ``(acc, gradC, kappa)``.
     Acceleration ``-sigma kappa_a grad C_a / rho_a``. (Adami's full scheme also changes the
     momentum equation's pressure and viscous terms; only the surface force is taken here.)
     """
@@ -292,8 +294,8 @@ class JumpTension(_Tension):
     (:func:`~.boundary.interface_average`).
 
     Why: a body force spreads the jump over a kernel width, and the projection then holds
-    only part of it (``csf`` 0.51 S/R on the static bubble, docs/validation.md); the jump in
-    the Dirichlet values puts all of it where the interface is."""
+    only part of it (docs/validation.md, "Young–Laplace"); the jump in the Dirichlet values
+    puts all of it where the interface is."""
 
     name = "surface tension (jump)"
 

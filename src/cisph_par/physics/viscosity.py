@@ -9,8 +9,9 @@ from .model import Model
 
 def viscous_accel(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarray,
                   moment: np.ndarray) -> np.ndarray:
-    """``sum_b m_b (mu_a + mu_b)/(rho_a rho_b) F_ab u_ab`` with a per-pair ``nu``, i.e. ``nu``
-    times the ``F_ab`` Laplacian ``2 sum_b V_b u_ab F_ab`` (divided by the lattice moment ``m``).
+    """Eq. 1's second term, ``sum_b m_b (mu_a + mu_b)/(rho_a rho_b) F_ab u_ab`` (``F_ab`` of
+    eq. 2), with a per-pair ``nu``, i.e. ``nu`` times the ``F_ab`` Laplacian
+    ``2 sum_b V_b u_ab F_ab`` (divided by the lattice moment ``m``).
 
     ``nu_pair`` (see :func:`pair_viscosity`) is the liquid's ``nu`` between liquid particles,
     the gas's between gas and gas or wall (walls at rest), and 0 across the interface. The
@@ -18,9 +19,9 @@ def viscous_accel(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarr
     Both vanish on a linear velocity field over a full support, so neither touches the rigid
     slab nor the bulk of a uniform compression, and the Rayleigh–Plesset dynamics are those of
     the inviscid paper. The rows next to another phase sum over their own phase only, and there
-    a linear field leaves a force: on the circular bubble's compression (``R'/R = -0.012``) the
-    outer gas rows are pushed outward by 1.2e-2 at gas ``nu`` 5e-2 (``dx`` 0.05 and 0.025),
-    against 1e-5 in the bulk (docs/validation.md).
+    a linear field leaves a force: on the circular bubble's compression it pushes the outer gas
+    rows outward, where the bulk feels next to nothing (docs/validation.md, "The gas's
+    viscosity").
     """
     coef = 2.0 * nu_pair * vol[g.j] * g.F
     return g.sum(coef[:, None] * (v[g.i] - v[g.j])) / np.reshape(moment, (-1, 1))
