@@ -7,7 +7,7 @@ particles) and returns per-owned-particle arrays. Conventions (docs/method.md): 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -26,6 +26,20 @@ class PairGeom:
     n_owned: int
     phi: np.ndarray = None   # phase of i and of j per pair (fixed between neighbour rebuilds)
     phj: np.ndarray = None
+    _masks: dict = field(default_factory=dict, repr=False)
+
+    def pairs(self, a: int | None = None, b: int | None = None) -> np.ndarray:
+        """The mask of the pairs whose row is of phase ``a`` and neighbour of phase ``b``
+        (None: any), made once per step and shared by every term that asks."""
+        key = (a, b)
+        if key not in self._masks:
+            mask = np.ones(len(self.i), bool)
+            if a is not None:
+                mask &= self.phi == a
+            if b is not None:
+                mask &= self.phj == b
+            self._masks[key] = mask
+        return self._masks[key]
 
     def sum(self, values: np.ndarray) -> np.ndarray:
         """Scatter-add per-pair values (n_pairs,) or (n_pairs, k) onto the owned rows."""

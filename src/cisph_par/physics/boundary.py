@@ -135,7 +135,7 @@ def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_fu
     to a boundary does not get an unbounded coefficient (the ghost-fluid method's usual guard).
     """
     n = g.n_owned
-    q = _Sub(g, g.phi == LIQUID)
+    q = _Sub(g, g.pairs(LIQUID))
     self_w = vol[:n] * w0
     vj = vol[q.j]
     vw = vj * q.w
@@ -187,7 +187,7 @@ def interface_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, dx: floa
     10:1 here) keeps small.
     """
     n = g.n_owned
-    q = _Sub(g, g.phi == GAS)
+    q = _Sub(g, g.pairs(GAS))
     liq_j = q.phj == LIQUID
     vw = vol[q.j] * q.w
     frac = q.sum(np.where(liq_j, vw, 0.0)) / np.maximum(q.sum(vw), 1e-300)
@@ -229,7 +229,7 @@ def bulk_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, exchange,
     ``exchange``: owned-row values -> owned + ghost rows (a halo refresh); three per call.
     """
     n = g.n_owned
-    q = _Sub(g, g.phi == GAS)
+    q = _Sub(g, g.pairs(GAS))
     gas_j, liq_j = q.phj == GAS, q.phj == LIQUID
     vw = vol[q.j] * q.w
     is_gas = np.zeros(n, bool)
@@ -260,9 +260,9 @@ def interface_distance(g: PairGeom, vol: np.ndarray, w0: float, tables: Boundary
     n = g.n_owned
     vw = vol[g.j] * g.w
     self_w = vol[:n] * w0
-    liq_j = g.phj == LIQUID
+    liq_j = g.pairs(None, LIQUID)
     liq_i = np.zeros(n, bool)
-    liq_i[g.i[g.phi == LIQUID]] = True
+    liq_i[g.i[g.pairs(LIQUID)]] = True
     liq_share = (g.sum(np.where(liq_j, vw, 0.0)) + np.where(liq_i, self_w, 0.0)) \
         / (g.sum(vw) + self_w)
     own = np.where(liq_i, liq_share, 1.0 - liq_share)

@@ -30,7 +30,7 @@ def gas_density(g: PairGeom, m: np.ndarray, vol: np.ndarray, w0: float,
     """
     n = g.n_owned
     w = g.w if w is None else w
-    gas_j = g.phj == GAS
+    gas_j = g.pairs(None, GAS)
     num = m[:n] * w0 + g.sum(np.where(gas_j, m[g.j] * w, 0.0))
     other = g.sum(np.where(gas_j, 0.0, vol[g.j] * w))
     return num / np.maximum(sigma0 - other, 0.05 * sigma0)
@@ -82,7 +82,7 @@ class GasLaw(Model):
         if self.rho_kernel is None:
             return gas_density(g, sim.parts.m, vol, sim.w0, self.sigma0)
         k, h, w0, sigma0 = self.rho_kernel
-        gp = g.phi == GAS                  # only the gas rows need it
+        gp = g.pairs(GAS)                  # only the gas rows need it
         w = np.zeros_like(g.w)
         w[gp] = k.w(g.r[gp], h)
         return gas_density(g, sim.parts.m, vol, w0, sigma0, w)

@@ -85,7 +85,7 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
 def liquid_number_density(g: PairGeom, w0: float) -> np.ndarray:
     """``sigma_a = W(0) + sum_{b liquid} W_ab`` for every owned particle (liquid neighbours only,
     so it does not change when the gas next to the liquid compresses)."""
-    return w0 + g.sum(np.where(g.phj == LIQUID, g.w, 0.0))
+    return w0 + g.sum(np.where(g.pairs(None, LIQUID), g.w, 0.0))
 
 
 def density_relaxation(sigma: np.ndarray, sigma0: np.ndarray, tau: float) -> np.ndarray:

@@ -39,17 +39,17 @@ def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
     n = g.n_owned
     pj = p[g.j]
     if p_seen is not None:
-        pj = np.where((g.phi == LIQUID) & (g.phj == GAS), p_seen[g.j], pj)
+        pj = np.where(g.pairs(LIQUID, GAS), p_seen[g.j], pj)
     if jump is not None:
         # Young-Laplace across the interface: the liquid sees gas values less sigma kappa, the
         # gas sees liquid values plus sigma kappa (``jump`` holds sigma kappa on every row)
-        pj = pj - np.where((g.phi == LIQUID) & (g.phj == GAS), jump[g.j], 0.0) \
-            + np.where((g.phi == GAS) & (g.phj == LIQUID), jump[g.j], 0.0)
+        pj = pj - np.where(g.pairs(LIQUID, GAS), jump[g.j], 0.0) \
+            + np.where(g.pairs(GAS, LIQUID), jump[g.j], 0.0)
     if ghost is not None:
-        lg = (g.phi == LIQUID) & (g.phj == GAS)
+        lg = g.pairs(LIQUID, GAS)
         pi = p[g.i]
         pj = np.where(lg, pi + (pj - pi) / ghost.theta, pj)
-    coef = np.where(g.phi == GAS, p[g.i] + pj, np.where(g.phi == LIQUID, pj - p_inf, 0.0))
+    coef = np.where(g.pairs(GAS), p[g.i] + pj, np.where(g.pairs(LIQUID), pj - p_inf, 0.0))
     s = g.sum((vol[g.j] * coef)[:, None] * g.gradw)
     if ghost is not None:
         s += (p[:n] - p_inf)[:, None] * ghost.k_vec      # zero off the liquid rows

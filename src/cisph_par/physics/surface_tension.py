@@ -63,7 +63,7 @@ def colour(phase: np.ndarray) -> np.ndarray:
 
 def _fluid_pairs(g: PairGeom) -> np.ndarray:
     """Pairs between two fluid particles (liquid or gas); wall pairs drop out."""
-    return (g.phi != WALL) & (g.phj != WALL)
+    return ~g.pairs(WALL) & ~g.pairs(None, WALL)
 
 
 def interface_normal(g: PairGeom, phase: np.ndarray, vol: np.ndarray,

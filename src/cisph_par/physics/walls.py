@@ -13,7 +13,7 @@ def wall_pressure(g: PairGeom, p: np.ndarray, fallback: float) -> np.ndarray:
 
     Wall rows with no gas within reach get ``fallback``; they take part in no gas sum.
     """
-    gas_j = g.phj == GAS
+    gas_j = g.pairs(None, GAS)
     num = g.sum(np.where(gas_j, p[g.j] * g.w, 0.0))
     den = g.sum(np.where(gas_j, g.w, 0.0))
     return np.where(den > 0, num / np.where(den > 0, den, 1.0), fallback)
