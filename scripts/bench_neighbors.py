@@ -37,7 +37,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src"))
 
-from cisph_par import operators as op  # noqa: E402
+from cisph_par.physics.numerics import scatter_sum  # noqa: E402
 from cisph_par.kernels import get_kernel  # noqa: E402
 from cisph_par.neighbors import build_pairs, pair_kernel  # noqa: E402
 
@@ -68,6 +68,19 @@ def square_lattice(n: int, dx: float = 1.0) -> np.ndarray:
     return np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
 
 
+def _sums(pairs, w: np.ndarray, dw: np.ndarray, x: np.ndarray, V: np.ndarray, n: int,
+          w0: float) -> tuple:
+    """Number density ``W(0) + sum W`` and the SPH divergence ``-sum V u_ab . grad W`` of
+    ``u = x``: the kind of pair sum a step makes."""
+    i, j = pairs.i.astype(np.int64), pairs.j.astype(np.int64)
+    rij = x[i] - x[j]
+    r = np.sqrt(np.einsum("pk,pk->p", rij, rij))
+    gw = rij * np.where(r > 0, dw / np.where(r > 0, r, 1.0), 0.0)[:, None]
+    sigma = w0 + scatter_sum(i, w, n)
+    div = -scatter_sum(i, V[j] * np.einsum("pk,pk->p", rij, gw), n)
+    return sigma, div
+
+
 def _pipeline(x: np.ndarray, h: float, kernel, V: np.ndarray,
               prev: Optional[Dict[str, Any]] = None, n_query: Optional[int] = None
               ) -> Dict[str, Any]:
@@ -81,8 +94,7 @@ def _pipeline(x: np.ndarray, h: float, kernel, V: np.ndarray,
     t1, c1 = time.perf_counter(), time.process_time()
     w, dw = pair_kernel(pairs, kernel, h, out=None if prev is None else (prev["w"], prev["dw"]))
     t2, c2 = time.perf_counter(), time.process_time()
-    sigma = op.number_density(pairs, w, n, float(kernel.w(0.0, h)))
-    div = op.divergence(pairs, dw, x, V, n)
+    sigma, div = _sums(pairs, w, dw, x, V, n, float(kernel.w(0.0, h)))
     t3, c3 = time.perf_counter(), time.process_time()
     return {"pairs": pairs, "w": w, "dw": dw, "sigma": sigma, "div": div,
             "t_build": t1 - t0, "t_kernel": t2 - t1, "t_sum": t3 - t2,
@@ -112,8 +124,7 @@ def _rss_child(n: int) -> Tuple[float, float]:
     pairs = build_pairs(x, len(x), kernel.support * h)
     built = _status_bytes("VmHWM")
     w, dw = pair_kernel(pairs, kernel, h)
-    sums = (op.number_density(pairs, w, len(x), float(kernel.w(0.0, h))),
-            op.divergence(pairs, dw, x, np.ones(len(x)), len(x)))
+    sums = _sums(pairs, w, dw, x, np.ones(len(x)), len(x), float(kernel.w(0.0, h)))
     total = _status_bytes("VmHWM")
     del pairs, w, dw, sums
     return float(built - before), float(total - before)

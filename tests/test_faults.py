@@ -74,14 +74,36 @@ def field_times(out) -> list:
         return sorted(float(g.attrs["t"]) for g in f.values() if isinstance(g, h5py.Group))
 
 
-def assert_same_run(out, ref, rtol=1e-10, rtol_ke=1e-10) -> None:
-    """The series and fields of ``out`` are those of the uninterrupted reference run."""
-    a, b = series(ref / "series.csv"), series(out / "series.csv")
+# every series column but wall_time is a function of the run's state: all are compared, row
+# for row, each to a tolerance relative to the column's largest magnitude (some columns, such
+# as the liquid volume drift or the roughness, sit at round-off around 0)
+# (ksp_its is compared only between runs on the same number of ranks: the preconditioner,
+# GAMG, depends on the partition)
+SKIP_COLUMNS = ("wall_time",)
+EXACT_COLUMNS = ("step",)
+
+
+def assert_same_series(a, b, rtol=1e-10, rtol_ke=1e-10, atol=1e-12, same_ranks=True) -> None:
+    """Series ``b`` equals ``a`` row for row in every deterministic column."""
+    assert a.dtype.names == b.dtype.names
     assert len(b) == len(a), (b["t"], a["t"])       # no duplicate, no missing row
     assert np.allclose(b["t"], a["t"], rtol=0, atol=1e-12)
+    for col in a.dtype.names:
+        if col in SKIP_COLUMNS or (col == "ksp_its" and not same_ranks):
+            continue
+        if col in EXACT_COLUMNS:
+            assert np.array_equal(a[col], b[col]), (col, a[col], b[col])
+            continue
+        tol = (rtol_ke if col == "kinetic_energy" else rtol) * np.max(np.abs(a[col])) + atol
+        bad = np.flatnonzero(~(np.abs(b[col] - a[col]) <= tol))
+        assert bad.size == 0, (col, a["t"][bad], a[col][bad], b[col][bad])
+
+
+def assert_same_run(out, ref, rtol=1e-10, rtol_ke=1e-10, same_ranks=True) -> None:
+    """The series and fields of ``out`` are those of the uninterrupted reference run."""
+    a, b = series(ref / "series.csv"), series(out / "series.csv")
+    assert_same_series(a, b, rtol, rtol_ke, same_ranks=same_ranks)
     assert b["t"][-1] == pytest.approx(T_END, abs=1e-12)
-    for col, tol in (("R", rtol), ("P_B", rtol), ("kinetic_energy", rtol_ke)):
-        assert abs(b[col][-1] - a[col][-1]) <= tol * abs(a[col][-1]), col
     assert np.allclose(field_times(out), a["t"], rtol=0, atol=1e-12)
     assert (out / "fields.xdmf").read_text().count("<Time ") == len(a)
     assert not list(out.glob("*.tmp"))
@@ -92,25 +114,40 @@ def assert_same_run(out, ref, rtol=1e-10, rtol_ke=1e-10) -> None:
     assert eb["e_P_2"] == pytest.approx(ea["e_P_2"], rel=1e-6)
 
 
+MEASURED_WALL = {}          # run directory -> seconds this process measured around main()
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     """The uninterrupted serial run (in-process: no start-up cost)."""
     out = tmp_path_factory.mktemp("faults") / "reference"
+    t0 = time.perf_counter()
     assert main(run_args(out)) == 0
+    MEASURED_WALL[out] = time.perf_counter() - t0
     return out
 
 
 def test_summary_has_step_timers_output_time_and_ksp_mean(reference):
     s = json.loads((reference / "summary.json").read_text())
     tm = s["timing"]
-    assert set(tm) == {"neighbours", "ppe_assembly", "ppe_solve", "surface_tension", "shifting",
-                       "rest", "total"}
-    assert all(v >= 0 for v in tm.values()) and tm["total"] > 0
-    parts = sum(v for k, v in tm.items() if k != "total")
-    assert parts == pytest.approx(tm["total"], rel=1e-9)
-    assert 0 < s["output_time_s"] < s["wall_time_s"] and tm["total"] < s["wall_time_s"]
-    ser = series(reference / "series.csv")          # each row: mean KSP its since the last one
-    steps = np.diff(ser["step"])
+    named = ("neighbours", "ppe_assembly", "ppe_solve", "surface_tension", "shifting")
+    assert set(tm) == set(named) | {"rest", "total"}
+    # the parts this scene runs take time; the ones it does not run (no surface tension, no
+    # shifting in the planar scene) take none
+    assert all(tm[k] > 0 for k in ("neighbours", "ppe_assembly", "ppe_solve"))
+    assert tm["surface_tension"] == 0 and tm["shifting"] == 0
+    # the named parts are parts of the step: together no more than the step's total (a part
+    # timed twice, or outside the step, breaks this); "rest" is the remainder
+    assert sum(tm[k] for k in named) <= tm["total"] * (1 + 1e-9)
+    assert tm["rest"] >= -1e-9 * tm["total"]
+    # the step total lies between the first and the last series row, which also hold the
+    # output time there (a factor 2 for the start-up and the outputs after the last row); the
+    # run's wall time is no more than what this process measured around the run
+    ser = series(reference / "series.csv")
+    span = ser["wall_time"][-1] - ser["wall_time"][0]
+    assert 0.5 * (span - s["output_time_s"]) <= tm["total"] <= span
+    assert 0 < s["output_time_s"] < s["wall_time_s"] <= MEASURED_WALL[reference]
+    steps = np.diff(ser["step"])                    # each row: mean KSP its since the last one
     assert s["ksp_its_mean"] == pytest.approx(np.sum(ser["ksp_its"][1:] * steps) / np.sum(steps))
     assert s["steps_this_run"] == s["steps"] == ser["step"][-1]
 
@@ -193,7 +230,7 @@ def test_sigterm_to_one_rank_under_mpirun(tmp_path, reference):
     done = run(MPIRUN + [sys.executable] + cmd[4:])
     assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
     # 2 ranks against the serial reference: the same to round-off (KE is a small difference)
-    assert_same_run(out, reference, rtol=1e-10, rtol_ke=1e-8)
+    assert_same_run(out, reference, rtol=1e-10, rtol_ke=1e-8, same_ranks=False)
 
 
 @needs_mpirun

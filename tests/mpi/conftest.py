@@ -22,3 +22,4 @@ def pytest_runtest_logreport(report):
                    f"{report.longreprtext[-4000:]}\naborting the MPI job\n")
             os.write(2, msg.encode())       # fd 2: pytest may be capturing sys.stderr
             MPI.COMM_WORLD.Abort(1)
+

@@ -9,6 +9,10 @@ from cisph_par import GAS, WALL, config
 from cisph_par.diagnostics import measure
 from cisph_par.integrator import Simulation
 
+ONE_VS_N = pytest.mark.skipif(MPI.COMM_WORLD.size < 2, reason="compares COMM_WORLD with "
+                              "COMM_SELF, the same run on 1 rank: needs mpirun -n 2 or more")
+
+
 ROOT = Path(__file__).resolve().parents[2]
 COMM = MPI.COMM_WORLD
 
@@ -35,6 +39,7 @@ def disturbed(scene: str, comm) -> dict:
 
 
 @pytest.mark.parametrize("scene", ["circular_rp_10", "planar_rp_1000"])
+@ONE_VS_N
 def test_mixing_and_roughness_match_one_rank(scene):
     one, many = disturbed(scene, MPI.COMM_SELF), disturbed(scene, COMM)
     assert one["mixing"] > 0 and one["roughness"] > 0

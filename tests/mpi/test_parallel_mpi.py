@@ -7,8 +7,8 @@ from mpi4py import MPI
 
 from cisph_par import config, scene
 from cisph_par.kernels import get_kernel
-from cisph_par.neighbors import build_pairs, pair_kernel
-from cisph_par.operators import divergence, number_density
+from cisph_par.neighbors import build_pairs
+from cisph_par.physics import make_geom
 from cisph_par.parallel import Decomposition, build_halo, distribute, migrate, rcb
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -30,10 +30,12 @@ def sums(cfg, comm):
     # the periodic ghost carries its shifted position, but u = x must be the unshifted field:
     # carry the field in a separate column so the test sees the same field on every rank count
     pairs = build_pairs(parts.x, parts.n_owned, kern.support * h)
-    w, dw = pair_kernel(pairs, kern, h)
+    g = make_geom(pairs.i.astype(np.int64), pairs.j.astype(np.int64), parts.x, kern, h,
+                  parts.n_owned)
     vol = parts.m / parts.rho
-    sig = number_density(pairs, w, parts.n_owned, float(kern.w(0.0, h)))
-    div = divergence(pairs, dw, parts.v, vol, parts.n_owned)
+    sig = float(kern.w(0.0, h)) + g.sum(g.w)                  # the number density
+    u = parts.v                                                # the SPH divergence of u
+    div = -g.sum(vol[g.j] * np.einsum("pk,pk->p", u[g.i] - u[g.j], g.gradw))
     gid = parts.gid[: parts.n_owned]
     return (np.concatenate(comm.allgather(gid)), np.concatenate(comm.allgather(sig)),
             np.concatenate(comm.allgather(div)))
@@ -41,6 +43,8 @@ def sums(cfg, comm):
 
 @pytest.mark.parametrize("dx", [0.1, 0.05])
 def test_sums_match_one_rank_by_gid(dx):
+    if COMM.size == 1:
+        pytest.skip("1 rank against 1 rank compares a run with itself: needs mpirun -n 2 or more")
     cfg = planar(dx)
     g1, s1, d1 = sums(cfg, MPI.COMM_SELF)
     gn, sn, dn = sums(cfg, COMM)
@@ -100,9 +104,73 @@ def test_periodic_ghosts_cross_the_edge():
     assert all(COMM.allgather(bool(np.all(parts.p[parts.n_owned:] == parts.gid[parts.n_owned:] * 2.0))))
 
 
+# rank 1 raises in the middle of a run while rank 0 goes on into the step's collectives: without
+# the abort (cli.main: MPI Abort on an unexpected exception) rank 0 would wait for ever
+PLANT = """
+import sys
+from cisph_par.integrator import Simulation
+real, calls = Simulation.step, [0]
+def step(self):
+    calls[0] += 1
+    if self.comm.rank == 1 and calls[0] == 3:
+        raise RuntimeError("planted failure on rank 1")
+    return real(self)
+Simulation.step = step
+from cisph_par.cli import main
+sys.exit(main(["run", "config/planar_rp_1000.toml", "--out", sys.argv[1], "--quiet",
+               "--set", "scene.dx=0.2", "--set", "time.t_end=5"]))
+"""
+ABORT_TIMEOUT = 90          # s; the run to t = 5 alone takes ~10 s on 2 ranks, the abort ~1 s
+
+
+def _spawn_planted(out: str) -> dict:
+    """``mpirun -n 2 python -c PLANT`` from this rank, in a clean MPI environment (no
+    variables of the job this test runs in), killed as a group if it outlives the timeout."""
+    import os
+    import shutil
+    import signal
+    import subprocess
+    import sys
+    import time
+    if shutil.which("mpirun") is None:
+        return {"skip": "needs mpirun"}
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith(("OMPI_", "PMIX_", "PRTE_", "OPAL_", "HYDRA_", "PMI_"))}
+    env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_mpi_yield_when_idle="1", PYTHONPATH=str(ROOT / "src"))
+    t0 = time.monotonic()
+    proc = subprocess.Popen(["mpirun", "-q", "--oversubscribe", "-n", "2", sys.executable, "-c",
+                             PLANT, out], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        stdout, stderr = proc.communicate(timeout=ABORT_TIMEOUT)
+        hung = False
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)         # the group of the mpirun started here
+        stdout, stderr = proc.communicate()
+        hung = True
+    return {"rc": proc.returncode, "hung": hung, "elapsed": time.monotonic() - t0,
+            "stderr": stderr[-3000:], "stdout": stdout[-2000:]}
+
+
 def test_exception_on_one_rank_aborts_job(tmp_path_factory):
-    """Covered at the CLI level: an unexpected exception calls MPI Abort (see test_cli_abort)."""
-    # this in-process test only checks the decomposition tolerates an empty rank
+    """An exception on one rank ends the whole job with a non-zero status, promptly: rank 0
+    of this job starts a 2-rank run in which rank 1 raises, the others wait for the verdict."""
+    res = None
+    if COMM.rank == 0:
+        res = _spawn_planted(str(tmp_path_factory.mktemp("abort") / "run"))
+    res = COMM.bcast(res)
+    if "skip" in res:
+        pytest.skip(res["skip"])
+    assert not res["hung"], f"the job hung: killed after {ABORT_TIMEOUT} s\n{res['stderr']}"
+    assert res["rc"] != 0, res
+    assert "planted failure on rank 1" in res["stderr"], res["stderr"]
+    assert "aborting all ranks" in res["stderr"], res["stderr"]
+    assert res["elapsed"] < 60, res["elapsed"]
+
+
+def test_decomposition_tolerates_an_empty_rank():
+    """Fewer particles than ranks have work: a rank may own nothing, and the halo still builds."""
     cfg = config.load(ROOT / "config" / "planar_rp_1000.toml", ("scene.dx=0.5",
                       "region.0.shape.upper=[1.0, 0.5]", "region.1.shape.lower=[0.0, 0.5]"))
     init = scene.build(cfg)

@@ -9,6 +9,10 @@ from cisph_par import config
 from cisph_par.diagnostics import measure
 from cisph_par.integrator import Simulation
 
+ONE_VS_N = pytest.mark.skipif(MPI.COMM_WORLD.size < 2, reason="compares COMM_WORLD with "
+                              "COMM_SELF, the same run on 1 rank: needs mpirun -n 2 or more")
+
+
 ROOT = Path(__file__).resolve().parents[2]
 COMM = MPI.COMM_WORLD
 
@@ -31,6 +35,7 @@ def run(comm, steps=200):
     return np.array(series), gid[o], x[o], p[o]
 
 
+@ONE_VS_N
 def test_series_and_particles_match_one_rank():
     s1, g1, x1, p1 = run(MPI.COMM_SELF)
     sn, gn, xn, pn = run(COMM)
@@ -43,6 +48,7 @@ def test_series_and_particles_match_one_rank():
 
 
 @pytest.mark.parametrize("extra", [(), ("shifting.coeff=0.1",)])
+@ONE_VS_N
 def test_surface_tension_step_matches_one_rank(extra):
     """The jump model's curvature (and shifting's normals) pass exchange halos: the same
     particles on N ranks as on 1. The scene settles its gas first (4 time units, the masses
