@@ -425,7 +425,8 @@ def _loop(loop: Loop, sim, cfg: Config, args, petsc_args: list, out: Path, comm,
     summary = _summary(loop, args)
     if comm.rank == 0:
         tmp = out / "summary.json.tmp"
-        tmp.write_text(json.dumps(summary, indent=2, default=_json_default))
+        tmp.write_text(json.dumps(_strict(summary), indent=2, default=_json_default,
+                                  allow_nan=False))
         os.replace(tmp, out / "summary.json")
         if not args.quiet:
             _print_summary(summary)
@@ -437,6 +438,18 @@ def _loop(loop: Loop, sim, cfg: Config, args, petsc_args: list, out: Path, comm,
 def _lor():
     from mpi4py import MPI
     return MPI.LOR
+
+
+def _strict(v):
+    """Non-finite numbers as null: strict JSON has no inf or NaN (an error relative to the
+    excursion of a reference that does not move is undefined, not infinite)."""
+    if isinstance(v, dict):
+        return {k: _strict(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_strict(x) for x in v]
+    if isinstance(v, (float, np.floating)) and not math.isfinite(v):
+        return None
+    return v
 
 
 def _json_default(v):
