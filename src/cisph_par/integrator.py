@@ -253,9 +253,15 @@ class Simulation:
         self.halo.update(self.parts, [name])
         return arr.copy()
 
+    def _run(self, hook: str, st: StepState) -> None:
+        """Every model's ``hook``, in order, each followed by the halo refresh it asks for."""
+        for m in self.hooks[hook]:
+            getattr(m, hook)(self, st)
+            if hook in m.sends:
+                self.halo.update(self.parts, list(m.sends[hook]))
+
     def _state(self, st: StepState) -> None:
-        for m in self.hooks["state"]:
-            m.state(self, st)
+        self._run("state", st)
 
     def _project(self, st: StepState, acc: np.ndarray) -> int:
         """The liquid's projection: ``u* = u^n + dt a``, the PPE for the owned liquid rows
@@ -305,8 +311,7 @@ class Simulation:
         acc = np.zeros((n, self.dim))   # non-pressure forces from u^n, gas and liquid alike
         for m in self.hooks["accel"]:
             acc += m.accel(self, st)
-        for m in self.hooks["boundary"]:
-            m.boundary(self, st)
+        self._run("boundary", st)
         its = self._project(st, acc) if self.liq is not None else 0
         a = pressure_accel(st.g, parts.p, parts.rho, st.vol, self.p_inf.scalar(self.t + dt),
                            self.moment, st.jump, st.ghost, st.p_seen)

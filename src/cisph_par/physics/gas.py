@@ -60,6 +60,7 @@ class GasLaw(Model):
     cut-off, so one pair list serves both), or the scene's kernel (``"scene"``)."""
 
     name = "gas law"
+    sends = {"state": ("rho", "p")}
 
     def __init__(self, phase) -> None:
         self.c, self.rho0 = phase.c, phase.rho
@@ -93,7 +94,6 @@ class GasLaw(Model):
         rho = self.summed_density(sim, st.g, parts.m / parts.rho)
         parts.rho[:n][gas] = rho[gas]
         parts.p[:n][gas] = isothermal_pressure(rho[gas], self.c)
-        sim.halo.update(parts, ["rho", "p"])
 
     def calibrate_mass(self, sim, sweeps: int = 200, tol: float = 1e-10) -> None:
         """Scale each gas particle's mass so that its summed density is the phase's ``rho``:

@@ -17,6 +17,7 @@ class SeenRow(Model):
 
     name = "interface row (seen)"
     fields = (("p_seen", float, False),)
+    sends = {"boundary": ("p_seen",)}
 
     def _seen(self, sim, st):
         return interface_gas_pressure(st.g, st.vol, sim.parts.p, sim.dx)
@@ -24,7 +25,6 @@ class SeenRow(Model):
     def boundary(self, sim, st) -> None:
         parts, n = sim.parts, sim.parts.n_owned
         parts.f["p_seen"][:n] = self._seen(sim, st)[:n]
-        sim.halo.update(parts, ["p_seen"])
         st.p_seen = parts.f["p_seen"]
 
 
@@ -37,13 +37,13 @@ class PressureRow(SeenRow):
     "The interface row and the bulk band")."""
 
     name = "interface row (pressure)"
+    sends = {"state": ("p",), "boundary": ("p_seen",)}
 
     def state(self, sim, st) -> None:
         parts, n = sim.parts, sim.parts.n_owned
         gas = parts.phase[:n] == GAS
         p = interface_gas_pressure(st.g, parts.m / parts.rho, parts.p, sim.dx)
         parts.p[:n][gas] = p[gas]
-        sim.halo.update(parts, ["p"])
 
     def _seen(self, sim, st):
         return sim.parts.p

@@ -2,8 +2,8 @@
 
 A model is one term or one boundary treatment: the gas law, viscosity, gravity, surface
 tension, the interface row, the ghost boundary, the relaxation, shifting, the wall pressure.
-It says what it needs (``fields``: the particle fields it adds, and which of them travel to the
-ghosts) and what it gives, through the hooks of the fixed pipeline
+It says what it needs (``fields``: the particle fields it adds; ``sends``: which fields travel
+to the ghosts after which hook) and what it gives, through the hooks of the fixed pipeline
 (:meth:`cisph_par.integrator.Simulation.step`), in this order::
 
     state     equations of state and derived values (gas density and pressure, wall pressure)
@@ -58,6 +58,9 @@ class Model:
     name = "model"
     #: (field name, dtype, is a vector) that the model adds to the particles
     fields: tuple = ()
+    #: hook -> the fields the model writes there and the ghosts need: the pipeline sends
+    #: them through the halo right after that hook
+    sends: dict = {}
 
     def setup(self, sim: "Simulation") -> None:
         """Once, before the first neighbour build: constants and fields."""

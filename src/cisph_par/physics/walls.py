@@ -27,10 +27,10 @@ class WallPressure(Model):
     at rest stays at rest against it (the walls are layers of fixed particles)."""
 
     name = "wall pressure"
+    sends = {"state": ("p",)}
 
     def state(self, sim, st) -> None:
         parts, n = sim.parts, sim.parts.n_owned
         wall = parts.phase[:n] == WALL
         pw = wall_pressure(st.g, parts.p, sim.p_inf.scalar(st.t))
         parts.p[:n][wall] = pw[wall]
-        sim.halo.update(parts, ["p"])
