@@ -237,3 +237,41 @@ def test_bulk_pressure_replaces_the_band_next_to_the_liquid():
     assert np.all(out[deep] == p[:ng][deep])          # the rest is left alone
     flat = bulk_gas_pressure(g, vol, np.where(phase == GAS, bulk, 0.0), exchange)
     assert np.allclose(flat, bulk, rtol=1e-14)
+
+
+@pytest.mark.parametrize("which", ["row", "bulk"])
+def test_the_band_sees_a_hydrostatic_gas_at_its_own_pressure(which):
+    """Under gravity the gas in hydrostatic balance has ``p = p0 + rho_g g . x``: the interface
+    row and the bulk band, which average the gas a few spacings deeper, must carry those
+    pressures to their own height and read the exact hydrostatic value; without the body force
+    they read the deeper gas's higher pressure."""
+    from cisph_par.physics.boundary import bulk_gas_pressure, interface_gas_pressure
+    liq = lattice([0, Y_I], [1.0, Y_S], DX)
+    gas = lattice([0, Y_I - 1.2], [1.0, Y_I], DX, "staggered", origin=[0, Y_I - 1.2])
+    ng = len(gas)
+    base = np.vstack([gas, liq])
+    phase0 = np.r_[np.full(ng, GAS), np.full(len(liq), LIQUID)].astype(np.int8)
+    x = np.vstack([base, base + [1.0, 0.0], base - [1.0, 0.0]])
+    phase = np.tile(phase0, 3)
+    orig = np.tile(np.arange(len(base)), 3)
+    pairs = build_pairs(x, ng, K.support * H)
+    i, j = pairs.i.astype(np.int64), pairs.j.astype(np.int64)
+    g = make_geom(i, j, x, K, H, ng, phase[i], phase[j])
+    vol = np.full(len(x), DX * DX)
+    rho = np.where(phase == GAS, 10.0, 1000.0)
+    grav = np.array([0.0, -9.81])
+
+    def exchange(owned):
+        return np.where(orig < ng, owned[np.minimum(orig, ng - 1)], 0.0)
+
+    p = np.where(phase == GAS, 21.0 + rho * (x @ grav), 0.0)
+    if which == "row":
+        seen = lambda body: interface_gas_pressure(g, vol, p, DX, rho=rho, body=body)
+    else:
+        seen = lambda body: bulk_gas_pressure(g, vol, p, exchange, rho=rho, body=body)
+    band = (Y_I - x[:ng, 1]) < 3.5 * DX
+    changed = seen(None)[band] != p[:ng][band]
+    assert changed.any()                                      # the band is replaced
+    np.testing.assert_allclose(seen(grav)[band], p[:ng][band], rtol=0, atol=1e-10)
+    off = np.abs(seen(None)[band] - p[:ng][band])[changed]
+    assert off.max() > 10.0 * 9.81 * DX                       # a spacing's weight or more

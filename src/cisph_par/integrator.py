@@ -66,6 +66,9 @@ class Simulation:
         self.skin = 0.1 * self.rc
         self.w0 = float(self.kernel.w(0.0, self.h))
         self.p_inf = ambient_from_config(cfg.ambient)
+        # the uniform body force every phase feels (gravity), or None
+        self.body_force = (np.asarray(cfg.physics.gravity, float)
+                           if cfg.physics.gravity is not None else None)
         self.liq = cfg.phases.get("liquid")
         gas_kind = next((r.lattice for r in cfg.regions if r.phase == "gas"), "staggered")
         self.gas_lattice = "staggered" if gas_kind == "rings" else gas_kind  # rings pack so

@@ -171,8 +171,19 @@ def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_fu
     return LiquidBoundary(th, w_pen, k_vec, corrected)
 
 
+def _carried(p_j: np.ndarray, rho_j, rij: np.ndarray, body) -> np.ndarray:
+    """A neighbour's pressure carried to the row's position along the hydrostatic gradient of a
+    body force ``body`` (``p_b + rho_b body . r_ab``); ``p_j`` itself without one. Why: the
+    interface row and the bulk band average gas pressures from a few spacings deeper, and under
+    gravity those differ from the row's own by the gas's weight; carried, a gas at rest in
+    hydrostatic balance is seen at its exact pressure."""
+    if body is None:
+        return p_j
+    return p_j + rho_j * (rij @ np.asarray(body, float))
+
+
 def interface_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, dx: float,
-                           share: float = 0.1) -> np.ndarray:
+                           share: float = 0.1, rho=None, body=None) -> np.ndarray:
     """The gas pressure the liquid sees, per owned row: ``p`` except on the gas row next to the
     liquid, which gets the Shepard average of its deeper gas neighbours' pressures::
 
@@ -184,7 +195,8 @@ def interface_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, dx: floa
     it most. The row is the gas particles whose kernel sum is more than ``share`` liquid (0.2
     on a flat lattice, the next row 0.005). The average is of zeroth order: in a gas with a
     pressure gradient ``G`` it is off by about ``G * 1.5 dx``, which the light gas (at most
-    10:1 here) keeps small.
+    10:1 here) keeps small; the hydrostatic part of ``G`` under a body force ``body`` (with the
+    densities ``rho``) is carried exactly (:func:`_carried`).
     """
     n = g.n_owned
     q = _Sub(g, g.pairs(GAS))
@@ -204,14 +216,15 @@ def interface_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, dx: floa
     s = -np.einsum("pk,pk->p", nrm[i], rij)
     deep = (q.phj[keep] == GAS) & (s < -0.5 * dx)
     wsum = np.bincount(i, weights=np.where(deep, vwk, 0.0), minlength=n)
-    psum = np.bincount(i, weights=np.where(deep, vwk * p[j], 0.0), minlength=n)
+    pj = _carried(p[j], None if rho is None else rho[j], rij, body)
+    psum = np.bincount(i, weights=np.where(deep, vwk * pj, 0.0), minlength=n)
     use = flagged & (wsum > 0)
     out[use] = psum[use] / wsum[use]
     return out
 
 
 def bulk_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, exchange,
-                      share: float = 1e-3) -> np.ndarray:
+                      share: float = 1e-3, rho=None, body=None) -> np.ndarray:
     """Gas pressures with the band next to the liquid given the pressure of the gas behind it
     (``solver.interface_row = "bulk"``), per owned row.
 
@@ -224,7 +237,9 @@ def bulk_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, exchange,
     then feels a gas too stiff at every resolution (docs/validation.md, "The interface row and
     the bulk band"). The bulk's own error (the rows at the wall and the interface hold their
     volume) falls with ``dx``. The average is of zeroth order: in a gas with a pressure
-    gradient ``G`` it is off by about ``G`` times 4-5 spacings, which falls with ``dx`` too.
+    gradient ``G`` it is off by about ``G`` times 4-5 spacings, which falls with ``dx`` too;
+    the hydrostatic part of ``G`` under a body force ``body`` is carried exactly (densities
+    ``rho``; :func:`_carried`).
 
     ``exchange``: owned-row values -> owned + ghost rows (a halo refresh); three per call.
     """
@@ -243,12 +258,15 @@ def bulk_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, exchange,
     far = gas_j & ~near_all[q.j] & ~nxt_all[q.j]
     wsum = q.sum(np.where(far, vw, 0.0))
     use = nxt & (wsum > 0)
-    out[use] = q.sum(np.where(far, vw * p[q.j], 0.0))[use] / wsum[use]
+    rho_j = None if rho is None else rho[q.j]
+    out[use] = q.sum(np.where(far, vw * _carried(p[q.j], rho_j, q.rij, body), 0.0))[use] \
+        / wsum[use]
     p_all = exchange(out)
     src = gas_j & nxt_all[q.j]
     wsum = q.sum(np.where(src, vw, 0.0))
     use = near & (wsum > 0)
-    out[use] = q.sum(np.where(src, vw * p_all[q.j], 0.0))[use] / wsum[use]
+    out[use] = q.sum(np.where(src, vw * _carried(p_all[q.j], rho_j, q.rij, body), 0.0))[use] \
+        / wsum[use]
     return out
 
 

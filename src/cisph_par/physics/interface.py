@@ -20,7 +20,8 @@ class SeenRow(Model):
     sends = {"boundary": ("p_seen",)}
 
     def _seen(self, sim, st):
-        return interface_gas_pressure(st.g, st.vol, sim.parts.p, sim.dx)
+        return interface_gas_pressure(st.g, st.vol, sim.parts.p, sim.dx, rho=sim.parts.rho,
+                                      body=sim.body_force)
 
     def boundary(self, sim, st) -> None:
         parts, n = sim.parts, sim.parts.n_owned
@@ -42,7 +43,8 @@ class PressureRow(SeenRow):
     def state(self, sim, st) -> None:
         parts, n = sim.parts, sim.parts.n_owned
         gas = parts.phase[:n] == GAS
-        p = interface_gas_pressure(st.g, parts.m / parts.rho, parts.p, sim.dx)
+        p = interface_gas_pressure(st.g, parts.m / parts.rho, parts.p, sim.dx, rho=parts.rho,
+                                   body=sim.body_force)
         parts.p[:n][gas] = p[gas]
 
     def _seen(self, sim, st):
@@ -61,7 +63,8 @@ class BulkBand(PressureRow):
     name = "interface row (bulk)"
 
     def _seen(self, sim, st):
-        return bulk_gas_pressure(st.g, st.vol, sim.parts.p, sim.exchange)
+        return bulk_gas_pressure(st.g, st.vol, sim.parts.p, sim.exchange, rho=sim.parts.rho,
+                                 body=sim.body_force)
 
 
 INTERFACE_ROWS = {"seen": SeenRow, "pressure": PressureRow, "bulk": BulkBand}
