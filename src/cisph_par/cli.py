@@ -68,6 +68,8 @@ def _dispatch(args, petsc_args: list, comm) -> int:
     if args.command == "validate":
         from .validate import cmd_validate
         return cmd_validate(args.run_dir) if comm.rank == 0 else 0
+    if getattr(args, "out", None) is not None and not args.out.strip():
+        raise InputError("--out: must name a directory, got an empty string")
     cfg = config.load(args.scene, tuple(args.set))
     if args.command == "rp":
         from .validate import cmd_rp

@@ -8,13 +8,15 @@ never evaluated: a value is either a TOML literal or, for ``--set``, parsed as a
 from __future__ import annotations
 
 import math
-import reprlib
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Optional
 
 from .errors import InputError
+from .config_check import (_Table, _bad_list, _bool, _float, _float_or_inf, _int,  # noqa: F401
+                           _known, _nonneg, _one_of, _positive, _show, _str, _strings, _tname,
+                           _vec)
 from .config_text import apply_override, dumps, parse_value  # noqa: F401 (public here too)
 
 KERNELS = ("wendland_c2", "cubic", "quintic")
@@ -205,98 +207,6 @@ class Config:
     raw: dict = field(default_factory=dict, compare=False, repr=False)
 
 
-# ----------------------------------------------------------------------------- checking helpers
-class _Table:
-    """A TOML table being consumed: every key must be taken, leftovers are unknown keys."""
-
-    def __init__(self, data: Any, path: str):
-        if not isinstance(data, dict):
-            raise InputError(f"{path}: must be a table, got {_tname(data)}")
-        self.data, self.path, self.seen = data, path, set()
-
-    def take(self, key: str, kind: Callable, default: Any = ..., check=None):
-        name = f"{self.path}.{key}" if self.path else key
-        self.seen.add(key)
-        if key not in self.data:
-            if default is ...:
-                raise InputError(f"{name}: required key is missing")
-            return default
-        value = kind(self.data[key], name)
-        if check is not None:
-            problem = check(value)
-            if problem:
-                raise InputError(f"{name}: {problem}, got {_show(self.data[key])}")
-        return value
-
-    def done(self) -> None:
-        extra = sorted(set(self.data) - self.seen)
-        if extra:
-            name = f"{self.path}.{extra[0]}" if self.path else extra[0]
-            raise InputError(f"{name}: unknown key")
-
-
-def _show(v: Any) -> str:
-    """A value for a message: bounded in length and depth (reprlib), so a huge or deeply
-    nested value cannot flood the line or recurse without end."""
-    return reprlib.repr(v)
-
-
-def _tname(v: Any) -> str:
-    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
-            list: "an array", dict: "a table"}.get(type(v), type(v).__name__)
-
-
-def _float(v: Any, name: str, allow_inf: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise InputError(f"{name}: must be a number, got {_tname(v)} {_show(v)}")
-    if not math.isfinite(v) and not (allow_inf and v == math.inf):
-        raise InputError(f"{name}: must be finite, got {_show(v)}")
-    return float(v)
-
-
-def _float_or_inf(v: Any, name: str) -> float:
-    """A number where ``inf`` means "none" (a period of a constant, no time-step cap)."""
-    return _float(v, name, allow_inf=True)
-
-
-def _int(v: Any, name: str) -> int:
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise InputError(f"{name}: must be an integer, got {_tname(v)} {_show(v)}")
-    return v
-
-
-def _str(v: Any, name: str) -> str:
-    if not isinstance(v, str):
-        raise InputError(f"{name}: must be a string, got {_tname(v)} {_show(v)}")
-    return v
-
-
-def _bool(v: Any, name: str) -> bool:
-    if not isinstance(v, bool):
-        raise InputError(f"{name}: must be true or false, got {_tname(v)} {_show(v)}")
-    return v
-
-
-def _vec(n: int, item=_float):
-    def kind(v: Any, name: str) -> tuple:
-        if not isinstance(v, list) or len(v) != n:
-            raise InputError(f"{name}: must be an array of {n} values, got {_show(v)}")
-        return tuple(item(x, f"{name}[{k}]") for k, x in enumerate(v))
-    return kind
-
-
-def _positive(v):
-    return None if v > 0 else "must be > 0"
-
-
-def _nonneg(v):
-    return None if v >= 0 else "must be >= 0"
-
-
-def _one_of(choices):
-    return lambda v: None if v in choices else f"must be one of {', '.join(map(str, choices))}"
-
-
 # ----------------------------------------------------------------------------- sections
 def _shape(data: Any, path: str, dim: int, base: Path) -> Shape:
     t = _Table(data, path)
@@ -345,7 +255,7 @@ def shape_bounds(s: Shape, dim: int) -> tuple:
 def _scene(raw: dict, base: Path) -> tuple:
     s = _Table(raw.get("scene", ...) if "scene" in raw else _missing("scene"), "scene")
     scene = SceneSec(
-        name=s.take("name", _str),
+        name=s.take("name", _str, check=_plain_name),
         dim=s.take("dim", _int, check=_one_of((2, 3))),
         dx=s.take("dx", _float, check=_positive),
         kernel=s.take("kernel", _str, "wendland_c2", _one_of(KERNELS)),
@@ -377,6 +287,15 @@ def _check_size(scene: SceneSec, regions: tuple, walls: tuple) -> None:
     if not total <= MAX_PARTICLES:
         raise InputError(f"scene.dx: {scene.dx:g} would make about {total:.3g} particles "
                          f"(at most {MAX_PARTICLES:.0e})")
+
+
+def _plain_name(v: str):
+    """``scene.name`` becomes ``runs/<name>``: a single plain path component."""
+    if (not v or v.startswith(".") or ".." in v or "/" in v or "\\" in v
+            or any(ord(c) < 0x20 or 0x7f <= ord(c) < 0xa0 for c in v)):
+        return ("must be a plain name (it names the run directory runs/<name>): not empty, no "
+                "'/' or '\\', no '..', no leading '.', no control characters")
+    return None
 
 
 def _missing(key: str):
@@ -496,7 +415,7 @@ def _optional_sections(raw: dict, dim: int, preset: dict) -> dict:
     solver = _section(raw, "solver", Solver, {
         "ksp_type": (_str, "bcgs", None), "pc_type": (_str, "gamg", None),
         "rtol": (_float, 1e-8, _positive), "atol": (_float, 1e-50, _positive),
-        "max_it": (_int, 1000, _positive),
+        "max_it": (_int, 1000, _petsc_int),
         "relaxation_time": (_float_or_inf, preset["relaxation_time"], _positive),
         "boundary": (_str, preset["boundary"], _one_of(("ghost", "penalty"))),
         "interface_row": (_str, preset["interface_row"], _one_of(("seen", "pressure", "bulk")))})
@@ -506,13 +425,14 @@ def _optional_sections(raw: dict, dim: int, preset: dict) -> dict:
         "sigma": (_float, ..., _nonneg), "model": (_str, preset["st_model"], _one_of(("csf", "adami", "jump"))),
         "smooth": (_str, "auto", _one_of(("auto", "on", "off")))})
     out = _section(raw, "output", Output, {
-        "fields": (_strings, Output.fields, None),
+        "fields": (_strings, Output.fields, _known(FIELD_NAMES)),
         "interval": (_float, None, _positive),
         "checkpoint_interval": (_float, None, _positive),
         "diagnostics": (_strings, Output.diagnostics, _known(DIAGNOSTIC_NAMES))}) or Output()
     if ref.model != "none" and "bubble" not in out.diagnostics:
         raise InputError("output.diagnostics: must include 'bubble' for reference.model = "
                          f"'{ref.model}' (its errors are of the bubble's R and P_B)")
+    _check_output_counts(time, out)
     phys = _section(raw, "physics", Physics, {"gravity": (_vec(dim), None, None)}) or Physics()
     shift = _section(raw, "shifting", Shifting, {
         "coeff": (_float, 0.05, _shift_coeff), "interval": (_int, 1, _positive),
@@ -521,30 +441,41 @@ def _optional_sections(raw: dict, dim: int, preset: dict) -> dict:
                 output=out, physics=phys, shifting=shift)
 
 
+PETSC_INT_MAX = 2**31 - 1      # PetscInt is 32-bit in the usual builds
+
+
+def _petsc_int(v):
+    if v <= 0:
+        return "must be > 0"
+    return None if v <= PETSC_INT_MAX else "must be < 2**31 (PETSc's 32-bit integer)"
+
+
+MAX_OUTPUTS = 1e6
+
+
+def _check_output_counts(time: TimeSec, out: Output) -> None:
+    """Refuse an output or checkpoint interval that would write more than MAX_OUTPUTS times."""
+    every = [("output.interval", out.interval) if out.interval is not None
+             else ("time.output_interval", time.output_interval)]
+    if out.checkpoint_interval is not None:
+        every.append(("output.checkpoint_interval", out.checkpoint_interval))
+    for name, dt in every:
+        n = time.t_end / dt
+        if n > MAX_OUTPUTS * (1 + 1e-9):
+            raise InputError(f"{name}: {dt:g} would make {n:.3g} outputs up to time.t_end = "
+                             f"{time.t_end:g} (at most {MAX_OUTPUTS:.0e})")
+
+
 def _shift_coeff(v):
     # a call damps a mode by 1 - D lambda, lambda h^2 <= 2.74 on the lattice (physics/shifting.py)
     return None if 0.0 <= v < 0.7 else "must be in [0, 0.7): a shifting call is unstable above 0.73"
 
 
 DIAGNOSTIC_NAMES = ("bubble", "conservation")     # diagnostics.DIAGNOSTICS
-
-
-def _strings(v: Any, name: str) -> tuple:
-    return tuple(_str(x, f"{name}[{k}]") for k, x in enumerate(
-        v if isinstance(v, list) else _bad_list(name, v)))
-
-
-def _known(choices):
-    def check(v: tuple):
-        bad = [x for x in v if x not in choices]
-        if bad:
-            return f"unknown {bad[0]!r}, must be among {', '.join(choices)}"
-        return "must not repeat a name" if len(set(v)) != len(v) else None
-    return check
-
-
-def _bad_list(name: str, v: Any):
-    raise InputError(f"{name}: must be an array of strings, got {_show(v)}")
+# particle fields [output] fields may name: those every run has (particles.Particles), and
+# those of the models that the fields file can hold (a model's field absent from a run is
+# not written)
+FIELD_NAMES = ("x", "v", "m", "rho", "p", "phase", "gid", "ustar", "p_seen", "sigma_ref")
 
 
 TOP_KEYS = ("scene", "domain", "region", "wall", "phase", "ambient", "time", "reference",

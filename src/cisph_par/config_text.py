@@ -56,17 +56,35 @@ def apply_override(raw: dict, assignment: str) -> None:
 
 
 # ----------------------------------------------------------------------------- writing
+_ESCAPES = {"\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r", '"': '\\"',
+            "\\": "\\\\"}
+
+
+def _toml_string(v: str) -> str:
+    """A TOML basic string: quotes, backslashes and every control character escaped (TOML
+    forbids U+0000..U+001F and U+007F unescaped), so ``tomllib.loads`` gives ``v`` back."""
+    return '"' + "".join(_ESCAPES.get(c) or (f"\\u{ord(c):04X}" if ord(c) < 0x20 or c == "\x7f"
+                                            else c) for c in v) + '"'
+
+
+def _toml_key(k: Any) -> str:
+    """A key bare when TOML allows it, else quoted (a key holding a dot or a space)."""
+    k = str(k)
+    return k if k and all(c.isascii() and (c.isalnum() or c in "_-") for c in k) \
+        else _toml_string(k)
+
+
 def _toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, (int, float)):
         return "inf" if v == math.inf else repr(v)
     if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return _toml_string(v)
     if isinstance(v, list):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 
@@ -76,20 +94,21 @@ def dumps(raw: dict) -> str:
     lines: list = []
     for key, val in raw.items():
         if isinstance(val, dict):
-            lines.append(f"[{key}]" if not any(isinstance(x, dict) for x in val.values()) else "")
+            head = f"[{_toml_key(key)}]"
+            lines.append(head if not any(isinstance(x, dict) for x in val.values()) else "")
             flat = {k: x for k, x in val.items() if not isinstance(x, dict)}
             if lines[-1] == "" and flat:
-                lines[-1] = f"[{key}]"
-            lines += [f"{k} = {_toml_value(x)}" for k, x in flat.items()]
+                lines[-1] = head
+            lines += [f"{_toml_key(k)} = {_toml_value(x)}" for k, x in flat.items()]
             for k, x in val.items():
                 if isinstance(x, dict):
-                    lines.append(f"[{key}.{k}]")
-                    lines += [f"{kk} = {_toml_value(xx)}" for kk, xx in x.items()]
+                    lines.append(f"[{_toml_key(key)}.{_toml_key(k)}]")
+                    lines += [f"{_toml_key(kk)} = {_toml_value(xx)}" for kk, xx in x.items()]
         elif isinstance(val, list) and val and all(isinstance(x, dict) for x in val):
             for item in val:
-                lines.append(f"[[{key}]]")
-                lines += [f"{k} = {_toml_value(x)}" for k, x in item.items()]
+                lines.append(f"[[{_toml_key(key)}]]")
+                lines += [f"{_toml_key(k)} = {_toml_value(x)}" for k, x in item.items()]
         else:
-            lines.insert(0, f"{key} = {_toml_value(val)}")
+            lines.insert(0, f"{_toml_key(key)} = {_toml_value(val)}")
         lines.append("")
     return "\n".join(lines)

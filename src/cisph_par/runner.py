@@ -237,6 +237,7 @@ def _restart_meta(cfg: Config, path: str, comm) -> dict:
             _check_same_scene(cfg, meta, path)
             if not (isinstance(meta.get("t"), (int, float)) and isinstance(meta.get("step"), int)):
                 raise InputError(f"{path}: not a valid checkpoint: its meta has no time or step")
+            _check_t_end(cfg, float(meta["t"]), path)
             verdict = (meta, None)
         except InputError as exc:
             verdict = (None, str(exc))
@@ -244,6 +245,14 @@ def _restart_meta(cfg: Config, path: str, comm) -> dict:
     if err:
         raise InputError(err)
     return meta
+
+
+def _check_t_end(cfg: Config, t: float, path: str) -> None:
+    """A restart must have time left to run: the loop would end at once, silently, otherwise."""
+    t_end = cfg.time.t_end
+    if t >= t_end * (1 - 1e-12):
+        raise InputError(f"{path}: the checkpoint is at t = {t:g} and time.t_end = {t_end:g}: "
+                         "nothing to run (set a later time.t_end)")
 
 
 RESTART_FIELDS = ("x", "v", "m", "rho", "p", "phase", "gid")   # what a step reads

@@ -1,0 +1,141 @@
+"""Robustness of the scene checks and the run directory: inputs that used to give a run that
+cannot be restarted, a path outside ``runs/``, silently dropped output, a silent no-op restart,
+a PETSc integer wrap, or a misleading exit 3. Each is refused with one line (exit 2) or written
+back correctly."""
+import copy
+import tomllib
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cisph_par import config, config_text
+from cisph_par.cli import main
+from cisph_par.errors import InputError
+
+ROOT = Path(__file__).resolve().parent.parent
+PLANAR = ROOT / "config" / "planar_rp_1000.toml"
+BASE = tomllib.loads(PLANAR.read_text())
+SMALL = ["--set", "scene.dx=0.2", "--set", "time.output_interval=0.05",
+         "--set", "solver.rtol=1e-10", "--quiet"]
+
+
+def raw(**edits) -> dict:
+    """The planar scene with ``section.key`` edits (``time__t_end=1.0``)."""
+    r = copy.deepcopy(BASE)
+    for k, v in edits.items():
+        sec, key = k.split("__")
+        r.setdefault(sec, {})[key] = v
+    return r
+
+
+def refused(r: dict, key: str) -> str:
+    with pytest.raises(InputError) as exc:
+        config.from_dict(r)
+    msg = str(exc.value)
+    assert "\n" not in msg and msg.startswith(key + ": "), msg
+    return msg
+
+
+# ----------------------------------------------------------------------------- 1: TOML escapes
+NASTY = ["a\nb", "tab\there", "\x01", "\x00", "\x7f", "cr\rlf\n", "\b\f", 'quote"', "back\\",
+         "\\u0041", "\x1f\x1e", "é ü 中 \U0001f600", "", "'single'", '"""', "\u2028\u2029"]
+
+
+@pytest.mark.parametrize("s", NASTY)
+def test_dumps_roundtrips_nasty_strings(s):
+    r = raw(scene__name=s, solver__ksp_type=s)
+    r["region"][0]["shape"]["type"] = s
+    r["reference"]["model"] = [s, {"k": s}]
+    assert tomllib.loads(config_text.dumps(r)) == r
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.text(max_size=30))
+def test_dumps_roundtrips_any_string(s):
+    r = raw(scene__name=s, solver__pc_type=s)
+    r["wall"][0]["shape"]["type"] = s
+    assert tomllib.loads(config_text.dumps(r)) == r
+
+
+# ----------------------------------------------------------------------------- 2: scene.name, --out
+@pytest.mark.parametrize("name", ["a/b", "../x", "..", ".", ".hidden", "a\nb", "a\tb", "a\x01b",
+                                  "a\\b", "", "x/../y"])
+def test_scene_name_must_be_a_plain_name(name):
+    refused(raw(scene__name=name), "scene.name")
+
+
+@pytest.mark.parametrize("name", ["planar_rp_1000", "a b", "bubble-2.v3", "é"])
+def test_scene_name_plain_names_accepted(name):
+    config.from_dict(raw(scene__name=name))
+
+
+def test_empty_out_is_refused(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    rc = main(["run", str(PLANAR), "--out", "", "--set", "time.t_end=0.05", *SMALL])
+    cap = capsys.readouterr()
+    err = cap.err.splitlines()
+    assert rc == 2 and len(err) == 1 and "--out" in err[0], cap
+    assert not (tmp_path / "runs").exists()
+
+
+# ----------------------------------------------------------------------------- 3: output.fields
+def test_unknown_output_field_is_refused():
+    msg = refused(raw(output__fields=["x", "v", "rh"]), "output.fields")
+    assert "'rh'" in msg and all(k in msg for k in ("x", "rho", "gid", "ustar", "sigma_ref"))
+
+
+def test_known_output_fields_accepted():
+    config.from_dict(raw(output__fields=["x", "v", "m", "rho", "p", "phase", "gid", "ustar",
+                                         "p_seen", "sigma_ref"]))
+
+
+# ----------------------------------------------------------------------------- 4: restart past t_end
+def test_restart_with_t_end_at_or_before_checkpoint_is_refused(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", str(PLANAR), "--out", str(out), "--set", "time.t_end=0.1", *SMALL]) == 0
+    ck = str(out / "checkpoint.h5")
+    before = (out / "series.csv").read_text()
+    for t_end in ("0.1", "0.05"):
+        capsys.readouterr()
+        rc = main(["run", str(PLANAR), "--out", str(out), "--set", f"time.t_end={t_end}",
+                   *SMALL, "--restart", ck])
+        cap = capsys.readouterr()
+        err = cap.err.splitlines()
+        assert rc == 2 and len(err) == 1, cap
+        assert "t = 0.1" in err[0] and f"t_end = {t_end}" in err[0], err
+    assert (out / "series.csv").read_text() == before
+
+
+# ----------------------------------------------------------------------------- 5: solver.max_it
+@pytest.mark.parametrize("n", [2**31, 2**31 + 5, 2**63])
+def test_max_it_beyond_petsc_int_is_refused(n):
+    refused(raw(solver__max_it=n), "solver.max_it")
+
+
+def test_max_it_largest_petsc_int_accepted():
+    config.from_dict(raw(solver__max_it=2**31 - 1))
+
+
+# ----------------------------------------------------------------------------- 6: output counts
+@pytest.mark.parametrize("key,value", [("time.output_interval", 1e-5),
+                                       ("output.interval", 1e-6),
+                                       ("output.checkpoint_interval", 5e-5)])
+def test_interval_that_makes_too_many_outputs_is_refused(key, value):
+    sec, k = key.split(".")
+    msg = refused(raw(**{f"{sec}__{k}": value}), key)
+    assert "outputs" in msg
+
+
+def test_interval_at_the_limit_accepted():
+    config.from_dict(raw(time__output_interval=70.0 / 1e6, output__checkpoint_interval=7e-5))
+
+
+def test_too_many_outputs_cli_exit_2(tmp_path, capsys):
+    rc = main(["run", str(PLANAR), "--out", str(tmp_path / "run"),
+               "--set", "time.output_interval=1e-9"])
+    cap = capsys.readouterr()
+    err = cap.err.splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("cisph_par: error: time."), cap
+    assert not (tmp_path / "run").exists()
