@@ -46,6 +46,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scene value, e.g. --set scene.dx=0.1 (repeatable)")
     run.add_argument("--restart", help="continue from a checkpoint file")
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace the run already in --out (its files are removed first)")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
     rp = sub.add_parser("rp", help="write the scene's Rayleigh-Plesset reference")
     rp.add_argument("scene")
@@ -59,6 +61,8 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--rtol", default=None, help="comma-separated PPE tolerances (default: the scene's)")
     sw.add_argument("--out", help="sweep directory (default runs/<scene name>_sweep)")
     sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    sw.add_argument("--overwrite", action="store_true",
+                    help="replace the runs already in the sweep directory")
     sw.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
 

@@ -12,6 +12,13 @@ forwards as it is. A SIGTERM to OpenMPI's ``mpirun`` reaches the ranks too, but 
 exits 1 whatever they do and may SIGKILL a rank still writing (``odls_base_sigkill_timeout``,
 1 s); the previous checkpoint survives that. A restart checks the checkpoint in full before
 anything in the run directory is touched, and refuses (exit 2) one of another scene.
+
+A run holds an exclusive lock on ``DIR/.lock`` (rank 0, ``flock``) from before it looks at the
+run directory to its end: a second run into the same directory fails at once (exit 2). A
+directory that already holds a run is refused unless ``--overwrite`` (the old run's files are
+removed first) or ``--restart`` of that run's own checkpoint: each run has a random id, in
+``DIR/run_id`` and in its checkpoints' meta, and a restart whose checkpoint's id is not the
+directory's is refused.
 """
 from __future__ import annotations
 
@@ -31,6 +38,7 @@ import numpy as np
 from .config import Config, dumps, from_dict
 from .diagnostics import measure
 from .errors import MISSED_REFERENCE, InputError
+from .rundir import RUN_FILES, _DirLock, _check_dir, _prepare_dir
 
 # the columns every run writes; the scene's diagnostics (``[output] diagnostics``) add theirs
 BASE_COLUMNS = ["t", "P_inf", "step", "dt", "ksp_its", "wall_time"]
@@ -65,22 +73,8 @@ class _Stop:
             signal.signal(sig, old if old is not None else signal.SIG_DFL)
 
 
-def _prepare_dir(cfg: Config, out: Path, comm, restart: bool) -> None:
-    """Rank 0 makes the run directory and writes ``scene.toml``; every rank gets the verdict."""
-    err = None
-    if comm.rank == 0:
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-            tmp = out / "scene.toml.tmp"
-            tmp.write_text(dumps(cfg.raw))
-            os.replace(tmp, out / "scene.toml")
-        except OSError as exc:
-            err = f"--out {out}: cannot write the run directory ({exc.strerror or exc})"
-    err = comm.bcast(err)
-    if err:
-        raise InputError(err)
-
-
+# any of these in a directory means it holds a run; ``--overwrite`` removes RUN_FILES (and
+# their ``.tmp``), nothing else: the run's own outputs and what ``validate`` wrote from them
 class Loop:
     """State of the loop that the output and the summary need."""
 
@@ -105,6 +99,7 @@ class Loop:
         self.t_print = self.t_wall0
         self.liq_vol0 = None
         self.rows: list = []
+        self.run_id = None                  # into every checkpoint's meta
 
     @staticmethod
     def _next(t: float, every: float) -> float:
@@ -158,7 +153,7 @@ def _checkpoint(loop: Loop) -> None:
     sim = loop.sim
     sim.parts.drop_ghosts()
     meta = {"t": sim.t, "step": sim.step_no, "scene": loop.cfg.scene.name,
-            "scene_toml": dumps(loop.cfg.raw), "liq_vol0": loop.liq_vol0}
+            "scene_toml": dumps(loop.cfg.raw), "liq_vol0": loop.liq_vol0, "run_id": loop.run_id}
     save_checkpoint(loop.comm, str(loop.out / "checkpoint.h5"), sim.parts, meta)
     sim.rebuild()
     loop.t_output += time.perf_counter() - t0
@@ -356,19 +351,34 @@ def _resume_command(cfg: Config, args, petsc_args: list, out: Path, comm) -> str
 
 def run(cfg: Config, args, petsc_args: list, comm) -> int:
     """Run a scene to ``time.t_end``; returns the exit status."""
-    from .integrator import Simulation
     out = Path(args.out or f"runs/{cfg.scene.name}")
+    if args.restart and getattr(args, "overwrite", False):
+        raise InputError("--overwrite and --restart exclude each other: a restart continues "
+                         "the run in --out")
     if args.restart:    # the checkpoint is checked in full before anything in ``out`` changes
         _restart_meta(cfg, args.restart, comm)
+    lock = _DirLock(out, comm)
+    try:
+        return _run_locked(cfg, args, petsc_args, comm, out)
+    finally:
+        lock.release()
+
+
+def _run_locked(cfg: Config, args, petsc_args: list, comm, out: Path) -> int:
+    from .integrator import Simulation
+    if args.restart:
         sim, meta = _restart(cfg, args.restart, comm, petsc_args)
-        _prepare_dir(cfg, out, comm, True)
+        run_id = _check_dir(out, args, meta, comm)
+        _prepare_dir(cfg, out, comm, run_id)
     else:
-        _prepare_dir(cfg, out, comm, False)
+        run_id = _check_dir(out, args, {}, comm)
+        _prepare_dir(cfg, out, comm, run_id)
         sim, meta = Simulation(cfg, comm, petsc_args, progress=_settle_progress(comm, args)), {}
     stop = _Stop()          # after PETSc and MPI are up, so no library replaces the handlers
     loop = None
     try:
         loop = Loop(cfg, sim, out, comm, args.quiet)
+        loop.run_id = run_id
         return _loop(loop, sim, cfg, args, petsc_args, out, comm, stop, meta)
     finally:
         stop.restore()

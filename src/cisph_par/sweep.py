@@ -80,7 +80,8 @@ def cmd_sweep(cfg: config.Config, args, petsc_args: list, comm) -> int:
             sets = list(args.set) + [f"scene.dx={dx!r}", f"solver.rtol={rtol!r}"]
             sub = config.load(cfg.source, tuple(sets))
             run_dir = out / f"dx{dx:g}_rtol{rtol:.0e}"
-            ns = argparse.Namespace(out=str(run_dir), set=sets, restart=None, quiet=args.quiet)
+            ns = argparse.Namespace(out=str(run_dir), set=sets, restart=None, quiet=args.quiet,
+                                    overwrite=getattr(args, "overwrite", False))
             if comm.rank == 0:
                 print(f"sweep: dx = {dx:g}, rtol = {rtol:.0e} -> {run_dir}", flush=True)
             if run(sub, ns, petsc_args, comm) == MISSED_REFERENCE:
