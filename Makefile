@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml scripts/setup.sh
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(MPIRUN) $(NP) $(PY) -m cisph_par run $(SCENE)
+	$(MPIRUN) $(NP) $(PY) -m cisph_par run $(SCENE) --overwrite
 
 test: test-serial test-mpi
 
