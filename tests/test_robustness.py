@@ -139,3 +139,23 @@ def test_too_many_outputs_cli_exit_2(tmp_path, capsys):
     err = cap.err.splitlines()
     assert rc == 2 and len(err) == 1 and err[0].startswith("cisph_par: error: time."), cap
     assert not (tmp_path / "run").exists()
+
+
+def test_ranks_given_different_scenes_are_refused(tmp_path):
+    """An MPMD launch whose ranks get different command lines (rank 1 another p0) must stop
+    in one line with exit 2 before anything is written, not run rank 0's scene.toml with
+    rank 1's physics or hang."""
+    import os
+    import subprocess
+    import sys
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               PYTHONPATH=str(Path(__file__).resolve().parent.parent / "src"))
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "cisph_par", "run", "config/planar_rp_10.toml", "--out",
+           str(out), "--set", "time.t_end=0.2", "--quiet"]
+    proc = subprocess.run(["mpirun", "--oversubscribe", "-q", "-n", "1", *cmd, ":", "-n", "1",
+                           *cmd, "--set", "ambient.p0=25.0"], cwd=Path(__file__).parent.parent,
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0
+    assert "rank 1 was given another command line than rank 0" in proc.stderr
+    assert not out.exists()

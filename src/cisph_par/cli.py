@@ -67,6 +67,32 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _scene_text(args, petsc_args: list, comm) -> str:
+    """The scene file's text as rank 0 read it, the same on every rank (collective).
+
+    Why: every rank must run the same scene. A launch that gives ranks different command
+    lines (an MPMD launch) or different files under one path (node-local disks) would
+    otherwise run one rank's scene with another rank's physics, or hang in a collective
+    call. Different command lines are refused; the file is read once, by rank 0."""
+    from . import config
+    mine = (repr(sorted(vars(args).items())), tuple(petsc_args))
+    lines = comm.allgather(mine)
+    other = next((r for r, x in enumerate(lines) if x != lines[0]), None)
+    if other is not None:
+        raise InputError(f"rank {other} was given another command line than rank 0: every "
+                         "rank must run the same scene with the same options")
+    text, err = None, None
+    if comm.rank == 0:
+        try:
+            text = config.read_text(args.scene)
+        except InputError as exc:
+            err = str(exc)
+    text, err = comm.bcast((text, err))
+    if err:
+        raise InputError(err)
+    return text
+
+
 def _dispatch(args, petsc_args: list, comm) -> int:
     from . import config
     if args.command == "validate":
@@ -74,7 +100,7 @@ def _dispatch(args, petsc_args: list, comm) -> int:
         return cmd_validate(args.run_dir) if comm.rank == 0 else 0
     if getattr(args, "out", None) is not None and not args.out.strip():
         raise InputError("--out: must name a directory, got an empty string")
-    cfg = config.load(args.scene, tuple(args.set))
+    cfg = config.load(args.scene, tuple(args.set), text=_scene_text(args, petsc_args, comm))
     if args.command == "rp":
         from .validate import cmd_rp
         out = args.out or f"runs/{cfg.scene.name}_rp"

@@ -510,17 +510,27 @@ def from_dict(raw: dict, source: str = "<memory>", base: Path = Path(".")) -> Co
                   source=source, raw=raw, **rest)
 
 
-def load(path: str | Path, overrides: tuple = ()) -> Config:
-    """Read, override and check a scene file. Raises InputError with a one-line message."""
+def read_text(path: str | Path) -> str:
+    """A scene file's text. Raises InputError with a one-line message."""
     p = Path(path)
     if not p.is_file():
         raise InputError(f"{path}: scene file does not exist")
     try:
-        raw = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML ({str(exc).splitlines()[0]})") from None
+        return p.read_text()
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a text file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the scene file ({exc.strerror or exc})") from None
+
+
+def load(path: str | Path, overrides: tuple = (), text: str | None = None) -> Config:
+    """Read (or take ``text`` as the file's contents), override and check a scene file.
+    Raises InputError with a one-line message."""
+    p = Path(path)
+    try:
+        raw = tomllib.loads(read_text(p) if text is None else text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML ({str(exc).splitlines()[0]})") from None
     except RecursionError:
         raise InputError(f"{path}: a value is nested too deeply") from None
     for a in overrides:
