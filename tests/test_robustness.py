@@ -159,3 +159,34 @@ def test_ranks_given_different_scenes_are_refused(tmp_path):
     assert proc.returncode != 0
     assert "rank 1 was given another command line than rank 0" in proc.stderr
     assert not out.exists()
+
+
+def test_sigterm_while_the_gas_settles_stops_cleanly(tmp_path):
+    """A stop signal during the settling before t = 0 ends the run at the next step with one
+    line saying there is nothing to resume yet, exit 0, no traceback (it was exit 143 with no
+    word)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), OPENBLAS_NUM_THREADS="1")
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "cisph_par", "run", "config/circular_rp_10.toml",
+                             "--out", str(out), "--set", "scene.dx=0.1", "--set", "time.settle=400"],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        deadline = time.monotonic() + 60
+        for line in proc.stdout:                    # wait until the settling reports progress
+            if line.startswith("settling") or time.monotonic() > deadline:
+                break
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0 and "Traceback" not in stderr, stderr
+    assert "stopped by signal while the gas settled" in stdout
+    assert not (out / "checkpoint.h5").exists()

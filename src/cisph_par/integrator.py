@@ -51,11 +51,19 @@ class StepInfo:
     ksp_its: int
 
 
+class SettleStopped(Exception):
+    """A stop signal arrived while the gas settled before t = 0 (there is no checkpoint yet)."""
+
+    def __init__(self, t: float, duration: float):
+        super().__init__(f"{t:.4g} of {duration:g}")
+        self.t, self.duration = t, duration
+
+
 class Simulation:
     """Owned + ghost particles of this rank, the scene's models, and the step over them."""
 
     def __init__(self, cfg: Config, comm, petsc_args: list, parts=None, dec=None,
-                 progress=None):
+                 progress=None, settle_now: bool = True):
         # progress(t, duration, steps): called on every rank at each tenth of the settling
         self.cfg, self.comm, self.progress = cfg, comm, progress
         sc = cfg.scene
@@ -106,9 +114,10 @@ class Simulation:
             self.ppe = PPESolver(comm, cfg.solver, petsc_args)
         self.rebuild()
         self.settling, self.settle_steps = False, 0
-        self._start(fresh)
+        self.settle_pending = False     # a settling left for the caller (settle_now=False)
+        self._start(fresh, settle_now)
 
-    def _start(self, fresh: list) -> None:
+    def _start(self, fresh: list, settle_now: bool = True) -> None:
         """A fresh run: the gas masses calibrated, the initial pressure, the models' own start,
         then the settling. A restart (its pressures are not all zero) keeps its state."""
         start = not self.comm.allreduce(bool(np.any(self.parts.p[:self.parts.n_owned])))
@@ -120,9 +129,12 @@ class Simulation:
             if m in fresh:
                 m.start(self)
         if start and self.cfg.time.settle > 0 and self.gas_law is not None:
-            self.settle_steps = self.settle(self.cfg.time.settle)
+            if settle_now:
+                self.settle_steps = self.settle(self.cfg.time.settle)
+            else:
+                self.settle_pending = True
 
-    def settle(self, duration: float) -> int:
+    def settle(self, duration: float, stop=None) -> int:
         """Let the gas find its place against the liquid before ``t = 0`` (``[time] settle``).
 
         Steps at ``P_inf(0)`` with the liquid held where it is and the gas's velocity damped
@@ -131,7 +143,10 @@ class Simulation:
         asks). Why: the two lattices meet with a gap that is not the gap the pair forces hold,
         so without settling the gas rows move into it in the first acoustic times, the bubble
         pressure drops and the bubble rings (docs/validation.md, "The circular bubble: starting
-        in equilibrium"). Returns the steps."""
+        in equilibrium"). Returns the steps.
+
+        ``stop`` (optional, a callable): asked after every step on every rank; when any rank
+        says True the settling ends with :class:`SettleStopped` (collective)."""
         parts, law = self.parts, self.gas_law
         self.settling, steps, t = True, 0, 0.0
         tau = duration / 8.0
@@ -147,6 +162,8 @@ class Simulation:
             parts.v[:n][gas] *= math.exp(-info.dt / tau)
             self.halo.update(parts, ["v"])      # the ghosts' copies too (viscosity reads them)
             steps += 1
+            if stop is not None and self._any(bool(stop())):
+                raise SettleStopped(t, duration)
             if self.progress is not None and t >= mark:
                 self.progress(t, duration, steps)
                 mark += 0.1 * duration
@@ -157,6 +174,10 @@ class Simulation:
             law.calibrate_mass(self)
         self._state(StepState(self.geom(), 0.0, self.t))
         return steps
+
+    def _any(self, flag: bool) -> bool:
+        from mpi4py import MPI
+        return bool(self.comm.allreduce(flag, op=MPI.LOR))
 
     def _initial_pressure(self) -> None:
         """Gas and wall pressure from the initial density; the liquid starts at ``P_inf(0)``

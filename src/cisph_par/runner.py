@@ -373,10 +373,14 @@ def _run_locked(cfg: Config, args, petsc_args: list, comm, out: Path) -> int:
     else:
         run_id = _check_dir(out, args, {}, comm)
         _prepare_dir(cfg, out, comm, run_id)
-        sim, meta = Simulation(cfg, comm, petsc_args, progress=_settle_progress(comm, args)), {}
+        sim, meta = Simulation(cfg, comm, petsc_args, progress=_settle_progress(comm, args),
+                               settle_now=False), {}
     stop = _Stop()          # after PETSc and MPI are up, so no library replaces the handlers
     loop = None
     try:
+        if sim.settle_pending and not _settled(sim, cfg, stop, out, comm):
+            args.stopped = True
+            return 0
         loop = Loop(cfg, sim, out, comm, args.quiet)
         loop.run_id = run_id
         return _loop(loop, sim, cfg, args, petsc_args, out, comm, stop, meta)
@@ -384,6 +388,21 @@ def _run_locked(cfg: Config, args, petsc_args: list, comm, out: Path) -> int:
         stop.restore()
         if loop is not None:
             loop.close()
+
+
+def _settled(sim, cfg: Config, stop: _Stop, out: Path, comm) -> bool:
+    """The gas settling before t = 0, stoppable by the stop signals; False if one came. Then
+    nothing can be resumed (the run has not started): rank 0 says so in one line."""
+    from .integrator import SettleStopped
+    try:
+        sim.settle_steps = sim.settle(cfg.time.settle, stop=lambda: stop.flag)
+        return True
+    except SettleStopped as exc:
+        if comm.rank == 0:
+            print(f"stopped by signal while the gas settled ({exc.t:.4g} of {exc.duration:g} "
+                  f"time units, before t = 0): no checkpoint yet; start the run again with "
+                  f"--overwrite --out {out}", flush=True)
+        return False
 
 
 def _settle_progress(comm, args):
