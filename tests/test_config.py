@@ -116,6 +116,7 @@ def test_no_particles():
     bad(lambda r: r.update(region=[]), r"region: the scene has no regions")
     r = raw()
     r["region"] = [{"phase": "gas", "shape": {"type": "box", "lower": [0, 0], "upper": [0.01, 0.01]}}]
+    r.pop("reference", None)        # a gas alone has no bubble reference
     with pytest.raises(InputError, match="no particles"):
         scene.build(config.from_dict(r))
 

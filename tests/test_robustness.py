@@ -190,3 +190,35 @@ def test_sigterm_while_the_gas_settles_stops_cleanly(tmp_path):
     assert proc.returncode == 0 and "Traceback" not in stderr, stderr
     assert "stopped by signal while the gas settled" in stdout
     assert not (out / "checkpoint.h5").exists()
+
+
+@pytest.mark.parametrize("sets,key", [
+    (("wall.0.shape.lower=[0.0, -0.8]",), "wall[0].shape: lies (partly) outside the domain"),
+    (("scene.dx=1e300",), "scene.dx"),
+    (("scene.dx=1e-300",), "scene.dx"),
+    (('region.0.phase="liquid"',), "reference.model: 'rp_planar' is a bubble in a liquid, but "
+                                   "no region is gas"),
+])
+def test_more_bad_scenes_are_input_errors_naming_the_key(sets, key, capsys, tmp_path):
+    """A wall outside the domain (it was exit 3, unstable), a spacing at the float range's
+    ends (an OverflowError traceback), an RP reference with no gas (NaN radii, exit 0)."""
+    rc = main(["run", str(ROOT / "config" / "planar_rp_10.toml"), "--out", str(tmp_path / "r")]
+              + [x for s in sets for x in ("--set", s)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and key in err[0], err
+    assert not (tmp_path / "r").exists()
+
+
+def test_polygon_with_a_nan_vertex_is_refused(tmp_path):
+    import meshio
+    import numpy as np
+    pts = np.array([[0.1, 0.1, 0], [0.9, 0.1, 0], [np.nan, 0.9, 0]])
+    meshio.write(tmp_path / "tri.vtk", meshio.Mesh(pts, [("line", np.array([[0, 1], [1, 2],
+                                                                           [2, 0]]))]))
+    raw = {"scene": {"name": "p", "dim": 2, "dx": 0.02},
+           "domain": {"lower": [0, 0], "upper": [1, 1]},
+           "region": [{"phase": "liquid", "shape": {"type": "polygon", "file": "tri.vtk"}}],
+           "phase": {"liquid": {"model": "incompressible", "rho": 1.0}},
+           "ambient": {"p0": 0.0}, "time": {"t_end": 1.0}}
+    with pytest.raises(InputError, match="not a finite number"):
+        config.from_dict(raw, base=tmp_path)

@@ -283,7 +283,10 @@ def _check_size(scene: SceneSec, regions: tuple, walls: tuple) -> None:
     total = 0.0
     for item in regions + walls:
         lo, up = shape_bounds(item.shape, scene.dim)
-        total += math.prod((u - l) / scene.dx + 1 for l, u in zip(lo, up))
+        try:
+            total += math.prod((u - l) / scene.dx + 1 for l, u in zip(lo, up))
+        except OverflowError:       # a spacing or extent near the float range's ends
+            total = math.inf
     if not total <= MAX_PARTICLES:
         raise InputError(f"scene.dx: {scene.dx:g} would make about {total:.3g} particles "
                          f"(at most {MAX_PARTICLES:.0e})")
@@ -356,7 +359,17 @@ def _regions(raw: dict, dim: int, domain: Domain, phases: dict, base: Path,
     return tuple(out)
 
 
-def _walls(raw: dict, dim: int, base: Path) -> tuple:
+def _inside_domain(shape: Shape, dim: int, domain: Domain, path: str) -> None:
+    """InputError unless the shape's bounding box lies in the domain (to round-off)."""
+    lo, up = shape_bounds(shape, dim)
+    eps = 1e-9 * max(abs(u - l) for l, u in zip(domain.lower, domain.upper))
+    if any(a < dl - eps or b > du + eps
+           for a, b, dl, du in zip(lo, up, domain.lower, domain.upper)):
+        raise InputError(f"{path}.shape: lies (partly) outside the domain "
+                         f"{list(domain.lower)}..{list(domain.upper)}")
+
+
+def _walls(raw: dict, dim: int, base: Path, domain: Domain) -> tuple:
     items = raw.get("wall", [])
     if not isinstance(items, list):
         raise InputError("wall: must be an array of tables ([[wall]])")
@@ -369,6 +382,7 @@ def _walls(raw: dict, dim: int, base: Path) -> tuple:
         if lattice == "rings" and shape.type not in ("circle", "annulus"):
             raise InputError(f"wall[{k}].lattice: 'rings' fills a 2D circle or annulus only, "
                              f"not a {shape.type}")
+        _inside_domain(shape, dim, domain, f"wall[{k}]")
         out.append(Wall(shape, "square" if lattice == "auto" else lattice))
     return tuple(out)
 
@@ -493,7 +507,11 @@ def from_dict(raw: dict, source: str = "<memory>", base: Path = Path(".")) -> Co
     regions = _regions(raw, scene.dim, domain, phases, base, preset)
     if not regions:
         raise InputError("region: the scene has no regions, so no particles")
-    walls = _walls(raw, scene.dim, base)
+    walls = _walls(raw, scene.dim, base, domain)
+    extent = min(u - l for l, u in zip(domain.lower, domain.upper))
+    if not scene.dx < extent:
+        raise InputError(f"scene.dx: {scene.dx:g} is not smaller than the domain's smallest "
+                         f"extent {extent:g}")
     _check_size(scene, regions, walls)
     for d in [k for k, per in enumerate(domain.periodic) if per]:
         cells = (domain.upper[d] - domain.lower[d]) / scene.dx
@@ -506,6 +524,10 @@ def from_dict(raw: dict, source: str = "<memory>", base: Path = Path(".")) -> Co
         if name not in phases:
             raise InputError(f"phase.{name}: a region uses phase '{name}' but it is not defined")
     rest = _optional_sections(raw, scene.dim, preset)
+    if rest["reference"].model != "none" and not {"gas", "liquid"} <= used:
+        missing = "gas" if "gas" not in used else "liquid"
+        raise InputError(f"reference.model: '{rest['reference'].model}' is a bubble in a liquid, "
+                         f"but no region is {missing}")
     return Config(scene=scene, domain=domain, regions=regions, walls=walls, phases=phases,
                   source=source, raw=raw, **rest)
 

@@ -93,6 +93,8 @@ def polygon_vertices(path: str) -> np.ndarray:
         pts = pts[np.asarray(order)]
     if len(pts) < 3:
         raise InputError(f"{path}: a polygon needs at least 3 vertices")
+    if not np.all(np.isfinite(pts)):
+        raise InputError(f"{path}: a polygon vertex is not a finite number")
     return pts
 
 
