@@ -193,7 +193,7 @@ def test_sigterm_while_the_gas_settles_stops_cleanly(tmp_path):
 
 
 @pytest.mark.parametrize("sets,key", [
-    (("wall.0.shape.lower=[0.0, -0.8]",), "wall[0].shape: lies (partly) outside the domain"),
+    (("wall.0.shape.lower=[0.0, -0.8]",), "wall[0].shape: wall lies (partly) outside the domain"),
     (("scene.dx=1e300",), "scene.dx"),
     (("scene.dx=1e-300",), "scene.dx"),
     (('region.0.phase="liquid"',), "reference.model: 'rp_planar' is a bubble in a liquid, but "

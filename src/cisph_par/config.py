@@ -349,23 +349,18 @@ def _regions(raw: dict, dim: int, domain: Domain, phases: dict, base: Path,
         if lattice == "rings" and shape.type not in ("circle", "annulus"):
             raise InputError(f"{path}.lattice: 'rings' fills a 2D circle or annulus only, "
                              f"not a {shape.type}")
-        lo, up = shape_bounds(shape, dim)
-        eps = 1e-9 * max(abs(u - l) for l, u in zip(domain.lower, domain.upper))
-        if any(a < dl - eps or b > du + eps
-               for a, b, dl, du in zip(lo, up, domain.lower, domain.upper)):
-            raise InputError(f"{path}.shape: region lies (partly) outside the domain "
-                             f"{list(domain.lower)}..{list(domain.upper)}")
+        _inside_domain(shape, dim, domain, path, "region")
         out.append(Region(phase, shape, vel, grad, lattice))
     return tuple(out)
 
 
-def _inside_domain(shape: Shape, dim: int, domain: Domain, path: str) -> None:
+def _inside_domain(shape: Shape, dim: int, domain: Domain, path: str, what: str) -> None:
     """InputError unless the shape's bounding box lies in the domain (to round-off)."""
     lo, up = shape_bounds(shape, dim)
     eps = 1e-9 * max(abs(u - l) for l, u in zip(domain.lower, domain.upper))
     if any(a < dl - eps or b > du + eps
            for a, b, dl, du in zip(lo, up, domain.lower, domain.upper)):
-        raise InputError(f"{path}.shape: lies (partly) outside the domain "
+        raise InputError(f"{path}.shape: {what} lies (partly) outside the domain "
                          f"{list(domain.lower)}..{list(domain.upper)}")
 
 
@@ -382,7 +377,7 @@ def _walls(raw: dict, dim: int, base: Path, domain: Domain) -> tuple:
         if lattice == "rings" and shape.type not in ("circle", "annulus"):
             raise InputError(f"wall[{k}].lattice: 'rings' fills a 2D circle or annulus only, "
                              f"not a {shape.type}")
-        _inside_domain(shape, dim, domain, f"wall[{k}]")
+        _inside_domain(shape, dim, domain, f"wall[{k}]", "wall")
         out.append(Wall(shape, "square" if lattice == "auto" else lattice))
     return tuple(out)
 
