@@ -1,6 +1,6 @@
 """Before/after benchmark: run scenes one after the other on the current code, print a table.
 
-    python scripts/before_after.py --root /work/ba \
+    python scripts/before_after.py --root runs/ba \
         --row p1000 config/planar_rp_1000.toml \
         --row p1000_dx005 config/planar_rp_1000.toml scene.dx=0.05 \
         [--np 1] [--before before.json] [--reuse] [--json results.json]

@@ -6,7 +6,7 @@ For each finished run of a `planar_ringdown_*` scene (constant P_inf, P_B(0) != 
 oscillation frequency of R measured from upward crossings of its mean over whole periods, and
 compares it with
   - eq. 21 linearised about the equilibrium radius R_eq = R0 P_B0 / P_inf (a massless gas),
-  - the gas-inertia frequency (x tan x = mu, DESIGN.md), which the run should follow since it
+  - the gas-inertia frequency (x tan x = mu, docs/method.md), which the run should follow since it
     carries the gas's mass,
   - the same measurement on the nonlinear RP solution (amplitude effects).
 """

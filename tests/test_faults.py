@@ -1,4 +1,4 @@
-"""A run that fails safely (DESIGN.md, contracts): what a user sees when it is stopped, breaks
+"""A run that fails safely (README, "Errors and exit codes"): what a user sees when it is stopped, breaks
 or is killed, and when a restart is given the wrong file.
 
 - SIGTERM mid-run (serial; under ``mpirun -n 2`` to one rank; SIGUSR1 to ``mpirun``): a

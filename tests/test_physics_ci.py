@@ -253,7 +253,7 @@ def upward_crossing_frequency(t, x):
 
 
 def gas_inertia_frequency(R, H, rho_L, rho_g, c):
-    """The planar bubble with the gas's mass (DESIGN.md): a standing acoustic wave in the gas
+    """The planar bubble with the gas's mass (docs/method.md, "The references, and the paper's slips"): a standing acoustic wave in the gas
     column, ``x tan x = mu``, ``x = omega R / c``, ``mu = rho_g R / (rho_L H)``; as ``mu -> 0``
     it is eq. 21. Returns ``omega / (2 pi)``."""
     from scipy.optimize import brentq

@@ -1,4 +1,4 @@
-"""The ring lattice, gas mass calibration and the settling start (issue 6: a circular bubble
+"""The ring lattice, gas mass calibration and the settling start (a circular bubble
 that starts in equilibrium)."""
 import math
 from pathlib import Path
