@@ -202,10 +202,9 @@ def test_density_kernel_follows_a_compression(name, lo, hi):
     assert lo < response < hi
 
 
-def test_bulk_pressure_replaces_the_band_next_to_the_liquid():
-    """``interface_row = "bulk"``: the gas rows with liquid in reach, and the rows next to them,
-    take the pressure of the gas behind; deeper rows and a uniform gas are left as they are."""
-    from cisph_par.physics.boundary import bulk_gas_pressure
+def _flat_interface():
+    """Staggered gas under a square liquid, flat interface at ``Y_I``, periodic in x by two
+    shifted copies: (x, phase, orig, ng, g, vol), ``orig`` each row's owned original."""
     liq = lattice([0, Y_I], [1.0, Y_S], DX)
     gas = lattice([0, Y_I - 1.2], [1.0, Y_I], DX, "staggered", origin=[0, Y_I - 1.2])
     ng = len(gas)
@@ -218,6 +217,14 @@ def test_bulk_pressure_replaces_the_band_next_to_the_liquid():
     i, j = pairs.i.astype(np.int64), pairs.j.astype(np.int64)
     g = make_geom(i, j, x, K, H, ng, phase[i], phase[j])
     vol = np.full(len(x), DX * DX)
+    return x, phase, orig, ng, g, vol
+
+
+def test_bulk_pressure_replaces_the_band_next_to_the_liquid():
+    """``interface_row = "bulk"``: the gas rows with liquid in reach, and the rows next to them,
+    take the pressure of the gas behind; deeper rows and a uniform gas are left as they are."""
+    from cisph_par.physics.boundary import bulk_gas_pressure
+    x, phase, orig, ng, g, vol = _flat_interface()
     calls = []
 
     def exchange(owned):
@@ -246,18 +253,7 @@ def test_the_band_sees_a_hydrostatic_gas_at_its_own_pressure(which):
     pressures to their own height and read the exact hydrostatic value; without the body force
     they read the deeper gas's higher pressure."""
     from cisph_par.physics.boundary import bulk_gas_pressure, interface_gas_pressure
-    liq = lattice([0, Y_I], [1.0, Y_S], DX)
-    gas = lattice([0, Y_I - 1.2], [1.0, Y_I], DX, "staggered", origin=[0, Y_I - 1.2])
-    ng = len(gas)
-    base = np.vstack([gas, liq])
-    phase0 = np.r_[np.full(ng, GAS), np.full(len(liq), LIQUID)].astype(np.int8)
-    x = np.vstack([base, base + [1.0, 0.0], base - [1.0, 0.0]])
-    phase = np.tile(phase0, 3)
-    orig = np.tile(np.arange(len(base)), 3)
-    pairs = build_pairs(x, ng, K.support * H)
-    i, j = pairs.i.astype(np.int64), pairs.j.astype(np.int64)
-    g = make_geom(i, j, x, K, H, ng, phase[i], phase[j])
-    vol = np.full(len(x), DX * DX)
+    x, phase, orig, ng, g, vol = _flat_interface()
     rho = np.where(phase == GAS, 10.0, 1000.0)
     grav = np.array([0.0, -9.81])
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from typing import Callable
 
+import numpy as np
+
 from .. import GAS, LIQUID, PHASE_CODES, WALL
 from ..errors import InputError
 
@@ -50,15 +52,17 @@ def phases_present(cfg) -> tuple:
     return tuple(sorted(kinds))
 
 
+# _KNOWN[a, b]: the table has an entry for the pair of phase codes (a, b)
+_KNOWN = np.zeros((len(PHASE_CODES),) * 2, bool)
+for _a, _b in INTERACTIONS:
+    if _a in PHASE_CODES and _b in PHASE_CODES:
+        _KNOWN[PHASE_CODES[_a], PHASE_CODES[_b]] = True
+
+
 def check_pairs(phi, phj) -> None:
     """InputError when the neighbour list holds a pair of phases without a treatment
     (the liquid against a wall: to the liquid a wall would look like a free surface)."""
-    import numpy as np
-    known = np.zeros((3, 3), bool)
-    for (a, b) in INTERACTIONS:
-        if a in PHASE_CODES and b in PHASE_CODES:
-            known[PHASE_CODES[a], PHASE_CODES[b]] = True
-    bad = ~known[phi, phj]
+    bad = ~_KNOWN[phi, phj]
     if bad.any():
         names = {c: k for k, c in PHASE_CODES.items()}
         k = int(np.flatnonzero(bad)[0])
