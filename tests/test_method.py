@@ -78,7 +78,7 @@ def names(cfg) -> list:
 def test_the_table_builds_the_models_a_scene_needs():
     planar = config.load(PLANAR)
     assert names(planar) == ["gas law", "interface row (bulk)", "wall pressure", "viscosity",
-                             "ghost boundary", "relaxation"]
+                             "liquid wall", "ghost boundary", "relaxation"]
     bubble = config.from_dict(minimal())      # no wall: no wall pressure; tension: the jump
     assert names(bubble) == ["gas law", "interface row (bulk)", "viscosity",
                              "surface tension (jump)", "ghost boundary", "relaxation"]
@@ -98,14 +98,23 @@ def test_a_hook_a_model_lacks_is_never_called():
                                                     "wall pressure"]
 
 
-def test_liquid_against_a_wall_is_refused_in_one_line(tmp_path, capsys):
-    text = PLANAR.read_text().replace("lower = [0.0, -0.4], upper = [1.0, 0.0]",
-                                      "lower = [0.0, 6.0], upper = [1.0, 6.4]")
-    scene = tmp_path / "s.toml"
-    scene.write_text(text)
-    assert main(["run", str(scene), "--out", str(tmp_path / "run"), "--quiet"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "no treatment for that pair of phases" in err[0]
+def test_a_pair_without_a_treatment_is_refused_in_one_line(monkeypatch):
+    """Every pair of today's phases has an entry; a pair the table lacks (here the liquid
+    against a wall, its entry removed) is refused with one line naming the pair."""
+    from cisph_par import LIQUID, PHASE_CODES, WALL
+    from cisph_par.errors import InputError
+    from cisph_par.physics import phases
+    known = phases._KNOWN.copy()
+    known[PHASE_CODES["liquid"], PHASE_CODES["wall"]] = False
+    monkeypatch.setattr(phases, "_KNOWN", known)
+    with pytest.raises(InputError, match="a liquid particle has a wall neighbour: no treatment"):
+        phases.check_pairs(np.array([LIQUID, LIQUID]), np.array([LIQUID, WALL]))
+    phases.check_pairs(np.array([LIQUID]), np.array([LIQUID]))
+
+
+def test_every_pair_of_phases_has_a_treatment():
+    kinds = ("liquid", "gas", "wall")
+    assert all((a, b) in INTERACTIONS for a in kinds for b in kinds)
 
 
 @pytest.mark.parametrize("tol,code", [(1e-9, 4), (1e9, 0)])

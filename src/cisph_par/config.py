@@ -31,6 +31,7 @@ SHAPE_KEYS = {
     "polygon": ("file",),
 }
 LATTICES = ("auto", "square", "staggered", "rings")
+WALL_SLIP = ("no-slip", "free-slip")
 
 # The defaults each method gives the keys a scene leaves out. "ci-sph" is the method the
 # validation found best (docs/method.md, docs/validation.md); "paper" is the method as printed
@@ -98,6 +99,8 @@ class Region:
 class Wall:
     shape: Shape
     lattice: str = "square"
+    slip: str = "no-slip"               # "no-slip" or "free-slip", for both phases
+    velocity: Optional[tuple] = None    # a prescribed constant velocity (None: at rest)
 
 
 @dataclass(frozen=True)
@@ -373,12 +376,16 @@ def _walls(raw: dict, dim: int, base: Path, domain: Domain) -> tuple:
         t = _Table(item, f"wall[{k}]")
         shape = _shape(t.take("shape", lambda v, n: v), f"wall[{k}].shape", dim, base)
         lattice = t.take("lattice", _str, "square", _one_of(LATTICES))
+        slip = t.take("slip", _str, "no-slip", _one_of(WALL_SLIP))
+        vel = t.take("velocity", _vec(dim), None)
         t.done()
         if lattice == "rings" and shape.type not in ("circle", "annulus"):
             raise InputError(f"wall[{k}].lattice: 'rings' fills a 2D circle or annulus only, "
                              f"not a {shape.type}")
         _inside_domain(shape, dim, domain, f"wall[{k}]", "wall")
-        out.append(Wall(shape, "square" if lattice == "auto" else lattice))
+        moving = vel is not None and any(c != 0.0 for c in vel)
+        out.append(Wall(shape, "square" if lattice == "auto" else lattice, slip,
+                        tuple(vel) if moving else None))
     return tuple(out)
 
 

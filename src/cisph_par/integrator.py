@@ -85,9 +85,17 @@ class Simulation:
         # the liquid's flat-boundary tables (ghost boundary values), shared by its models
         self.tables = (boundary_tables(self.kernel, self.h, self.dx, self.dim)
                        if cfg.solver.boundary == "ghost" and self.liq is not None else None)
+        # the liquid rows' diagonal on a full lattice, (2 / rho_L) g_full: the wall rows are
+        # scaled to it so the PPE is evenly scaled
+        self.ppe_scale = (2.0 * self.lc_liq["g_full"] / self.liq.rho
+                          if self.liq is not None else 1.0)
         self.models = build_models(cfg)
         self.hooks = {k: [m for m in self.models if overrides(m, k)] for k in HOOKS}
         self.gas_law = next((m for m in self.models if m.name == "gas law"), None)
+        # walls are unknowns of the liquid's PPE (physics/walls.py, LiquidWall)
+        self.liquid_wall = any(m.name == "liquid wall" for m in self.models)
+        self.wall_rows = np.zeros(0, np.int64)
+        self.wet = False            # some wall touches the liquid (set at every rebuild)
         if parts is None:
             parts, dec = distribute(build(cfg), comm, cfg)
         self.parts, self.dec = parts, dec
@@ -198,16 +206,22 @@ class Simulation:
         n = parts.n_owned
         liq = parts.phase[:n] == LIQUID
         self.liq_rows = np.flatnonzero(liq)
-        n_liq = len(self.liq_rows)
-        self.row_start = self.comm.exscan(n_liq) or 0
-        self.n_rows = self.comm.allreduce(n_liq)
-        row = parts.f["row"]
-        row[:] = -1
-        row[self.liq_rows] = self.row_start + np.arange(n_liq)
-        self.halo.update(parts, ["row"])
-        self.pairs_liq = liq[self.pi]
         ph = parts.phase
         self.phi, self.phj = ph[self.pi], ph[self.pj]
+        if self.liquid_wall:        # the walls with liquid in (padded) reach are unknowns too
+            wet = np.zeros(n, bool)
+            wet[self.pi[(self.phi == WALL) & (self.phj == LIQUID)]] = True
+            self.wall_rows = np.flatnonzero(wet)
+        self.wet = self.comm.allreduce(len(self.wall_rows)) > 0
+        n_unk = len(self.liq_rows) + len(self.wall_rows)
+        self.row_start = self.comm.exscan(n_unk) or 0
+        self.n_rows = self.comm.allreduce(n_unk)
+        row = parts.f["row"]
+        row[:] = -1
+        row[self.liq_rows] = self.row_start + np.arange(len(self.liq_rows))
+        row[self.wall_rows] = self.row_start + len(self.liq_rows) + np.arange(len(self.wall_rows))
+        self.halo.update(parts, ["row"])
+        self.pairs_liq = liq[self.pi]
         self._check_pairs()
         self.moment = np.where(ph[:n] == GAS, self.lc_gas["moment"], self.lc_liq["moment"])
         self.x_built = parts.x[:n].copy()
@@ -244,8 +258,7 @@ class Simulation:
         advective limit and ``dt_max``, and the name of the one that binds."""
         from mpi4py import MPI
         n = self.parts.n_owned
-        moving = self.parts.phase[:n] != WALL
-        v = self.parts.v[:n][moving]
+        v = self.parts.v[:n]      # moving walls count: the liquid's speed relative to them
         umax = float(np.sqrt(np.max(np.sum(v * v, axis=1)))) if len(v) else 0.0
         umax = self.comm.allreduce(umax, MPI.MAX)
         lim = {"dt_max": self.cfg.time.dt_max}
@@ -304,17 +317,28 @@ class Simulation:
         target = None
         for m in self.hooks["target"]:
             target = m.target(self, st)
-        indptr, cols, vals, rhs = assemble_rows(
-            st.g, parts.f["row"], st.vol, ustar, p_known, self.liq.rho, self.lc_liq["g_full"],
-            self.p_inf.scalar(st.t + dt), dt, self.liq_rows, self.pairs_liq, target, st.ghost)
+        csr = assemble_rows(
+            st.g, parts.f["row"], st.vol if st.vol_liq is None else st.vol_liq, ustar, p_known, self.liq.rho, self.lc_liq["g_full"],
+            self.p_inf.scalar(st.t + dt), dt, self.liq_rows, self.pairs_liq, target, st.ghost,
+            wall_unknown=self.liquid_wall)
         x0 = parts.p[:n][liq]
+        for m in self.hooks["wall"]:
+            m.wall(self, st)
+        if st.wall_rows is not None:
+            csr = _stack_csr(csr, st.wall_rows)
+            x0 = np.concatenate([x0, parts.f["p_wl"][self.wall_rows]])
         t1 = time.perf_counter()
-        p, its = self.ppe.solve(self.row_start, self.n_rows, indptr, cols, vals, rhs, x0,
-                                self.pattern, self.step_no)
+        p, its = self.ppe.solve(self.row_start, self.n_rows, *csr, x0, self.pattern,
+                                self.step_no)
         self.timers["ppe_assembly"] += t1 - t0
         self.timers["ppe_solve"] += time.perf_counter() - t1
-        parts.p[:n][liq] = p
-        self.halo.update(parts, ["p"])
+        n_liq = len(self.liq_rows)
+        parts.p[:n][liq] = p[:n_liq]
+        if st.wall_rows is not None:
+            parts.f["p_wl"][self.wall_rows] = p[n_liq:]
+            self.halo.update(parts, ["p", "p_wl"])
+        else:
+            self.halo.update(parts, ["p"])
         return its
 
     def step(self) -> StepInfo:
@@ -338,13 +362,16 @@ class Simulation:
         self._run("boundary", st)
         its = self._project(st, acc) if self.liq is not None else 0
         a = pressure_accel(st.g, parts.p, parts.rho, st.vol, self.p_inf.scalar(self.t + dt),
-                           self.moment, st.jump, st.ghost, st.p_seen)
+                           self.moment, st.jump, st.ghost, st.p_seen,
+                           parts.f["p_wl"] if self.liquid_wall else None, st.vol_liq)
         gas = ph[:n] == GAS
         parts.v[:n][gas] += dt * (a[gas] + acc[gas])
         liq = ph[:n] == LIQUID
         if not self.settling:
             parts.v[:n][liq] = parts.f["ustar"][:n][liq] + dt * a[liq]
-        moving = (ph[:n] != WALL) & ~(liq & self.settling)
+        # walls move at their prescribed velocity (0 for a fixed wall); nothing moves but the
+        # gas while it settles
+        moving = ~((liq | (ph[:n] == WALL)) & self.settling)
         parts.x[:n][moving] += dt * parts.v[:n][moving]
         for m in self.hooks["after"]:
             m.after(self, st)
@@ -390,3 +417,9 @@ class Simulation:
                         f"(rank {self.comm.rank}, particle id {int(parts.gid[k])}, "
                         f"x = {np.array2string(parts.x[k], precision=4)})")
         return ""
+
+
+def _stack_csr(a: tuple, b: tuple) -> tuple:
+    """Two local CSR blocks ``(indptr, cols, vals, rhs)``, ``b``'s rows after ``a``'s."""
+    return (np.concatenate([a[0], b[0][1:] + a[0][-1]]), np.concatenate([a[1], b[1]]),
+            np.concatenate([a[2], b[2]]), np.concatenate([a[3], b[3]]))

@@ -8,7 +8,7 @@ order, and the global id is the position in that order.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import numpy as np
 
 from . import PHASE_CODES, WALL
@@ -26,6 +26,9 @@ class InitialParticles:
     rho: np.ndarray      # (n,) densities
     phase: np.ndarray    # (n,) int8 phase code (LIQUID, GAS, WALL)
     gid: np.ndarray      # (n,) int64 global id
+    # per-particle fields some scenes need: "wall_n" (the wall's normal into the fluid),
+    # "slip" (1 on free-slip walls), "rho_target" (the gas's stratified density under gravity)
+    extra: dict = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -207,7 +210,7 @@ def build(cfg: Config) -> InitialParticles:
     def wrap(x: np.ndarray) -> None:
         for d in per:
             x[:, d] = lo[d] + np.mod(x[:, d] - lo[d], L[d])
-    pieces: list = []   # (x, phase_code, rho, velocity function)
+    pieces: list = []   # (x, volumes, phase_code, rho, region or wall)
     for reg in cfg.regions:
         pts, vol = _fill(reg.shape, dim, dx, reg.lattice, origin, wrap)
         keep = [~inside(reg.shape, x) for x, *_ in pieces]
@@ -217,21 +220,81 @@ def build(cfg: Config) -> InitialParticles:
         pts, vol = _fill(wall.shape, dim, dx, wall.lattice, origin, wrap)
         # walls take the density of the phase they bound; the gas if there is one
         rho_w = cfg.phases["gas"].rho if "gas" in cfg.phases else cfg.phases["liquid"].rho
-        pieces.append((pts, vol, WALL, rho_w, None))
-    xs, vs, ms, rhos, phs = [], [], [], [], []
-    for x, vol, code, rho, reg in pieces:
+        pieces.append((pts, vol, WALL, rho_w, wall))
+    xs, vs, ms, rhos, phs, slip = [], [], [], [], [], []
+    for x, vol, code, rho, src in pieces:
         v = np.zeros_like(x)
-        if reg is not None:
-            v += np.asarray(reg.velocity)
-            if reg.velocity_gradient is not None:
-                v += x @ np.asarray(reg.velocity_gradient).T
+        if code == WALL:
+            if src.velocity is not None:
+                v += np.asarray(src.velocity)
+        else:
+            v += np.asarray(src.velocity)
+            if src.velocity_gradient is not None:
+                v += x @ np.asarray(src.velocity_gradient).T
+        rho = np.full(len(x), rho)
+        if code == PHASE_CODES["gas"] and cfg.physics.gravity is not None:
+            rho = stratified_gas(x, rho, cfg.physics.gravity, cfg.phases["gas"].c)
         xs.append(x), vs.append(v), phs.append(np.full(len(x), code, np.int8))
-        ms.append(rho * vol), rhos.append(np.full(len(x), rho))
+        ms.append(rho * vol), rhos.append(rho)
+        slip.append(np.full(len(x), 1.0 if code == WALL and src.slip == "free-slip" else 0.0))
     x = np.concatenate(xs) if xs else np.zeros((0, dim))
     wrap(x)
-    if np.count_nonzero(np.concatenate(phs) != WALL) == 0:
+    phase = np.concatenate(phs)
+    if np.count_nonzero(phase != WALL) == 0:
         raise InputError("region: the scene's regions hold no particles (shapes smaller than dx?)")
-    return InitialParticles(x=x, v=np.concatenate(vs), m=np.concatenate(ms),
-                            rho=np.concatenate(rhos), phase=np.concatenate(phs),
-                            gid=np.arange(len(x), dtype=np.int64))
+    rho = np.concatenate(rhos)
+    extra = {}
+    if cfg.walls:
+        extra["slip"] = np.concatenate(slip)
+        extra["wall_n"] = wall_normals(cfg, x, phase == WALL)
+    if cfg.physics.gravity is not None:
+        extra["rho_target"] = rho.copy()
+    return InitialParticles(x=x, v=np.concatenate(vs), m=np.concatenate(ms), rho=rho,
+                            phase=phase, gid=np.arange(len(x), dtype=np.int64), extra=extra)
 
+
+def stratified_gas(x: np.ndarray, rho: np.ndarray, g, c: float) -> np.ndarray:
+    """An isothermal gas at rest under gravity ``g``: ``rho = rho_0 exp(g . (x - x_top) / c^2)``,
+    ``x_top`` the region's highest point along ``-g``, so ``[phase.gas] rho`` is the density at
+    the top of each gas region. Why: ``grad p = rho g`` with ``p = rho c^2`` (eq. 5) is
+    hydrostatic balance, so the gas starts at rest; its top is where it meets what lies above
+    it (a liquid, a wall), where the scene states its pressure."""
+    if len(x) == 0:
+        return rho
+    gx = x @ np.asarray(g, float)
+    return rho * np.exp((gx - gx.min()) / (c * c))
+
+
+def wall_normals(cfg: Config, x: np.ndarray, is_wall: np.ndarray) -> np.ndarray:
+    """Each wall particle's unit normal into the fluid (0 for the others, and for wall points
+    beyond a kernel radius of any free space): the W-weighted mean direction to the domain's
+    free lattice points (the cell-centred lattice of spacing ``dx`` minus every wall shape).
+
+    Why from the geometry, not from the particles next to it: the liquid's wall rows split
+    the pressure's gradient into the wall's normal (the Neumann condition) and its tangent
+    (extrapolated), and a normal from the fluid particles tilts wherever they are one-sided,
+    at a free surface or an interface meeting the wall."""
+    from .kernels import get_kernel
+    from .neighbors import build_pairs
+    dim, dx = cfg.scene.dim, cfg.scene.dx
+    kernel = get_kernel(cfg.scene.kernel, dim)
+    h = cfg.scene.h_factor * dx
+    lo, up = np.asarray(cfg.domain.lower, float), np.asarray(cfg.domain.upper, float)
+    free = lattice(lo, up, dx, "square", lo)
+    for wall in cfg.walls:
+        free = free[~inside(wall.shape, free)]
+    for d in np.flatnonzero(cfg.domain.periodic):     # images across the periodic faces
+        shift = np.zeros(dim)
+        shift[d] = up[d] - lo[d]
+        free = np.concatenate([free, free + shift, free - shift])
+    xw = x[is_wall]
+    pairs = build_pairs(np.concatenate([xw, free]), len(xw), kernel.support * h)
+    sel = pairs.j >= len(xw)
+    w = kernel.w(pairs.r[sel], h)
+    from .physics.numerics import scatter_sum
+    s = scatter_sum(pairs.i[sel], -pairs.rij[sel] * w[:, None], len(xw))  # rij = x_w - x_free
+    norm = np.linalg.norm(s, axis=1)
+    out = np.zeros((len(x), dim))
+    out[is_wall] = np.where(norm[:, None] > 1e-12 * dx, s / np.maximum(norm, 1e-300)[:, None],
+                            0.0)
+    return out

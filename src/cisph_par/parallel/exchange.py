@@ -126,4 +126,5 @@ def distribute(init, comm, cfg) -> tuple:
     mine = own == comm.rank
     fields = {"x": x[mine], "v": init.v[mine], "m": init.m[mine], "rho": init.rho[mine],
               "phase": init.phase[mine], "gid": init.gid[mine]}
+    fields.update({k: v[mine] for k, v in init.extra.items()})
     return Particles(cfg.scene.dim, fields), dec

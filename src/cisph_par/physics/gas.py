@@ -96,8 +96,8 @@ class GasLaw(Model):
         parts.p[:n][gas] = isothermal_pressure(rho[gas], self.c)
 
     def calibrate_mass(self, sim, sweeps: int = 200, tol: float = 1e-10) -> None:
-        """Scale each gas particle's mass so that its summed density is the phase's ``rho``:
-        ``m_a <- m_a rho_0 / rho_a``, repeated until the largest deviation is below ``tol`` (or
+        """Scale each gas particle's mass so that its summed density is the phase's ``rho``
+        (under gravity its stratified start, field ``rho_target``): ``m_a <- m_a rho_0 / rho_a``, repeated until the largest deviation is below ``tol`` (or
         ``sweeps`` passes; collective).
 
         Why: the summation of a ring packing, or of a lattice-filled circle's staircase, is not
@@ -107,12 +107,14 @@ class GasLaw(Model):
         from mpi4py import MPI
         parts, n = sim.parts, sim.parts.n_owned
         gas = parts.phase[:n] == GAS
+        # under gravity each particle's own stratified start (scene.stratified_gas)
+        target = parts.f["rho_target"][:n][gas] if "rho_target" in parts.f else self.rho0
         g = sim.geom()
         for _ in range(sweeps):
             rho = self.summed_density(sim, g, parts.m / parts.rho)[gas]
-            dev = sim.comm.allreduce(float(np.max(np.abs(rho / self.rho0 - 1.0)))
+            dev = sim.comm.allreduce(float(np.max(np.abs(rho / target - 1.0)))
                                      if rho.size else 0.0, op=MPI.MAX)
             if dev < tol:
                 break
-            parts.m[:n][gas] *= self.rho0 / rho
+            parts.m[:n][gas] *= target / rho
             sim.halo.update(parts, ["m"])

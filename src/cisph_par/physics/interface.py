@@ -78,7 +78,8 @@ class GhostBoundary(Model):
     name = "ghost boundary"
 
     def boundary(self, sim, st) -> None:
-        st.ghost = liquid_boundary(st.g, st.vol, sim.w0, sim.lc_liq["sigma0"],
+        vol = st.vol if st.vol_liq is None else st.vol_liq
+        st.ghost = liquid_boundary(st.g, vol, sim.w0, sim.lc_liq["sigma0"],
                                    sim.lc_liq["g_full"], sim.tables, sim.dx)
 
 

@@ -11,6 +11,7 @@ to the ghosts after which hook) and what it gives, through the hooks of the fixe
     boundary  the values one phase sees of another (the gas pressure the liquid sees, the
               Young-Laplace jump, the ghost weights)
     target    a divergence the projection should give the liquid instead of 0 (relaxation)
+    wall      the PPE rows of the walls the liquid touches, once u* is known (liquid wall)
     after     a change after the update (shifting)
 
 plus ``dt_limits`` (its time-step limits, by name), ``rebuild`` (per-pair data that only change
@@ -31,7 +32,7 @@ from . import PairGeom
 if TYPE_CHECKING:
     from ..integrator import Simulation
 
-HOOKS = ("state", "accel", "boundary", "target", "after", "rebuild", "start")
+HOOKS = ("state", "accel", "boundary", "target", "wall", "after", "rebuild", "start")
 
 
 @dataclass
@@ -50,6 +51,8 @@ class StepState:
     p_seen: Optional[np.ndarray] = None
     jump: Optional[np.ndarray] = None
     ghost: Any = None
+    wall_rows: Any = None     # the walls' PPE rows for the liquid (CSR), or None
+    vol_liq: Optional[np.ndarray] = None   # volumes as the liquid counts them (walls ramped)
 
 
 class Model:
@@ -88,6 +91,9 @@ class Model:
     def target(self, sim: "Simulation", st: StepState) -> Optional[np.ndarray]:
         """A target divergence per owned liquid row for the projection, or None."""
         return None
+
+    def wall(self, sim: "Simulation", st: StepState) -> None:
+        """The walls' PPE rows (``st.wall_rows``), inside the projection once ``u*`` is known."""
 
     def after(self, sim: "Simulation", st: StepState) -> None:
         """After the positions are updated (the step number not yet advanced)."""

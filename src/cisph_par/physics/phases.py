@@ -22,15 +22,18 @@ from ..errors import InputError
 # (a, b): the treatments of b's influence on a ("viscosity": the viscous term between them,
 # with a's nu; "gas law": a's density sums over b; "wall pressure": a takes b's pressure;
 # "interface": b's pressure is a Dirichlet value for a's PPE, through the interface row and
-# the boundary form; "free surface": the boundary form at P_inf). A pair absent from the
-# table has no treatment and is refused where it occurs.
+# the boundary form; "free surface": the boundary form at P_inf; "liquid wall": the wall is an
+# unknown of a's PPE with the wall condition as its row). A pair absent from the table has no
+# treatment and is refused where it occurs.
 INTERACTIONS: dict = {
     ("gas", "gas"): ("gas law", "viscosity"),
     ("gas", "wall"): ("viscosity",),
     ("gas", "liquid"): (),
     ("wall", "gas"): ("wall pressure",),
     ("wall", "wall"): (),
+    ("wall", "liquid"): ("liquid wall",),
     ("liquid", "liquid"): ("viscosity",),
+    ("liquid", "wall"): ("liquid wall", "viscosity"),
     ("liquid", "gas"): ("interface row", "liquid boundary"),
     ("liquid", "ambient"): ("liquid boundary",),
 }
@@ -38,7 +41,7 @@ INTERACTIONS: dict = {
 SCENE_MODELS = ("gravity", "surface tension", "relaxation", "shifting")
 # The pipeline's order: within each hook, models run in this order.
 ORDER = ("gas law", "interface row", "wall pressure", "viscosity", "gravity", "surface tension",
-         "liquid boundary", "relaxation", "shifting")
+         "liquid wall", "liquid boundary", "relaxation", "shifting")
 
 
 def phases_present(cfg) -> tuple:
@@ -67,7 +70,7 @@ def check_pairs(phi, phj) -> None:
         names = {c: k for k, c in PHASE_CODES.items()}
         k = int(np.flatnonzero(bad)[0])
         raise InputError(f"a {names[int(phi[k])]} particle has a {names[int(phj[k])]} neighbour: "
-                         "no treatment for that pair of phases (walls hold the gas only)")
+                         "no treatment for that pair of phases")
 
 
 def _viscosity(cfg, treatments: dict):
@@ -112,6 +115,11 @@ def _wall_pressure(cfg, treatments: dict):
     return WallPressure()
 
 
+def _liquid_wall(cfg, treatments: dict):
+    from .walls import LiquidWall
+    return LiquidWall()
+
+
 def _gravity(cfg, treatments: dict):
     from .gravity import Gravity
     return Gravity(cfg.physics.gravity) if cfg.physics.gravity is not None else None
@@ -132,7 +140,8 @@ def _shifting(cfg, treatments: dict):
 FACTORIES: dict[str, Callable] = {
     "gas law": _gas_law, "interface row": _interface_row, "wall pressure": _wall_pressure,
     "viscosity": _viscosity, "gravity": _gravity, "surface tension": _surface_tension,
-    "liquid boundary": _liquid_boundary, "relaxation": _relaxation, "shifting": _shifting,
+    "liquid boundary": _liquid_boundary, "liquid wall": _liquid_wall, "relaxation": _relaxation,
+    "shifting": _shifting,
 }
 
 

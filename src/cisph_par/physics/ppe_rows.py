@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import LIQUID
+from .. import LIQUID, WALL
 from . import PairGeom
 from .model import Model
 
@@ -28,7 +28,7 @@ from .model import Model
 def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
                   ustar: np.ndarray, p: np.ndarray, rho_l: float, g_full: float,
                   p_inf: float, dt: float, liq_rows: np.ndarray, pairs_liq: np.ndarray,
-                  target_div=None, ghost=None):
+                  target_div=None, ghost=None, wall_unknown: bool = False):
     """Return ``(indptr, cols, vals, rhs)`` for the owned liquid rows ``liq_rows``.
 
     ``target_div`` (per liquid row, optional) is a divergence the new velocity should have
@@ -41,11 +41,16 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     ``ghost`` (a :class:`~.boundary.LiquidBoundary`, optional): ghost-fluid boundary values. A gas
     neighbour's coefficient becomes ``c_ab / theta_ab`` (its value sits at the interface, not at
     the particle) and the penalty weight is the ghost form ``M(d)/d`` next to the free surface.
+
+    ``wall_unknown``: wall neighbours are unknowns (their rows the wall condition,
+    :func:`~.walls.wall_rows`, which carries the flux through the wall), in the Laplacian; the
+    divergence sums over the liquid only.
     """
     i, j = g.i[pairs_liq], g.j[pairs_liq]
     F, gw = g.F[pairs_liq], g.gradw[pairs_liq]
     c = 2.0 * vol[j] * F / rho_l                       # <= 0
     liq_j = g.phj[pairs_liq] == LIQUID
+    unk_j = liq_j | (g.phj[pairs_liq] == WALL) if wall_unknown else liq_j
     n = g.n_owned
     if ghost is not None:
         c = c / ghost.theta[pairs_liq]
@@ -58,14 +63,14 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     du = ustar[i] - ustar[j]
     div = -np.bincount(i, weights=np.where(liq_j, vol[j] * np.einsum("pk,pk->p", du, gw), 0.0),
                        minlength=n)[liq_rows]
-    known = np.bincount(i, weights=np.where(liq_j, 0.0, c * p[j]), minlength=n)[liq_rows]
+    known = np.bincount(i, weights=np.where(unk_j, 0.0, c * p[j]), minlength=n)[liq_rows]
     # A p = b with A = -L:  -(csum + w) p_a + sum_liq c_ab p_b = -div/dt - sum_known c p_b - w P_inf
     if target_div is not None:
         div = div - target_div
     rhs = -div / dt - known - wpen * p_inf
     diag = -(csum + wpen)
     # CSR: per row, the diagonal first, then its liquid neighbours
-    ii = i[liq_j]
+    ii = i[unk_j]
     cnt = np.bincount(ii, minlength=n)[liq_rows]
     indptr = np.zeros(len(liq_rows) + 1, np.int64)
     np.cumsum(cnt + 1, out=indptr[1:])
@@ -77,8 +82,8 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     vals[start] = diag
     offd = np.ones(nnz, bool)
     offd[start] = False
-    cols[offd] = row[j[liq_j]]
-    vals[offd] = c[liq_j]
+    cols[offd] = row[j[unk_j]]
+    vals[offd] = c[unk_j]
     return indptr, cols, vals, rhs
 
 

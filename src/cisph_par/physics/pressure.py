@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import GAS, LIQUID
+from .. import GAS, LIQUID, WALL
 from . import PairGeom
 
 
 def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
                    p_inf: float, moment: np.ndarray, jump=None, ghost=None,
-                   p_seen=None) -> np.ndarray:
+                   p_seen=None, p_wall=None, vol_liq=None) -> np.ndarray:
     """Pressure acceleration of every owned particle (walls get 0), divided by the lattice
     moment ``m`` of its phase's lattice so that a uniform gradient gives the exact force
     (docs/method.md: the force per over-pressure otherwise tends to ``m`` at first order).
@@ -35,9 +35,17 @@ def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
 
     ``p_seen`` (optional, owned + ghost rows): the gas pressures the liquid sees
     (:func:`~.boundary.interface_gas_pressure`), used for the liquid's gas neighbours.
+
+    ``p_wall`` (optional, owned + ghost rows): the walls' pressures as the liquid sees them
+    (the PPE's wall unknowns, :class:`~.walls.LiquidWall`), used for the liquid's wall
+    neighbours; the gas sees a wall at its own ``p`` (:class:`~.walls.WallPressure`).
+    ``vol_liq`` (optional): the volumes the liquid rows count (walls ramped by their presence,
+    :func:`~.walls.wall_presence`).
     """
     n = g.n_owned
     pj = p[g.j]
+    if p_wall is not None:
+        pj = np.where(g.pairs(LIQUID, WALL), p_wall[g.j], pj)
     if p_seen is not None:
         pj = np.where(g.pairs(LIQUID, GAS), p_seen[g.j], pj)
     if jump is not None:
@@ -50,13 +58,15 @@ def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
         pi = p[g.i]
         pj = np.where(lg, pi + (pj - pi) / ghost.theta, pj)
     coef = np.where(g.pairs(GAS), p[g.i] + pj, np.where(g.pairs(LIQUID), pj - p_inf, 0.0))
-    s = g.sum((vol[g.j] * coef)[:, None] * g.gradw)
+    vj = vol[g.j] if vol_liq is None else np.where(g.pairs(LIQUID), vol_liq[g.j], vol[g.j])
+    s = g.sum((vj * coef)[:, None] * g.gradw)
     if ghost is not None:
         s += (p[:n] - p_inf)[:, None] * ghost.k_vec      # zero off the liquid rows
     out = -s / (rho[:n] * moment)[:, None]
     if ghost is not None and ghost.corrected is not None and ghost.corrected.any():
         rows = ghost.corrected
-        out[rows] = -corrected_gradient(g, p, pj, vol, rows)[rows] / rho[:n][rows][:, None]
+        out[rows] = -corrected_gradient(g, p, pj, vol if vol_liq is None else vol_liq,
+                                        rows)[rows] / rho[:n][rows][:, None]
     return out
 
 

@@ -13,8 +13,10 @@ def viscous_accel(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarr
     eq. 2), with a per-pair ``nu``, i.e. ``nu`` times the ``F_ab`` Laplacian
     ``2 sum_b V_b u_ab F_ab`` (divided by the lattice moment ``m``).
 
-    ``nu_pair`` (see :func:`pair_viscosity`) is the liquid's ``nu`` between liquid particles,
-    the gas's between gas and gas or wall (walls at rest), and 0 across the interface. The
+    ``nu_pair`` (see :func:`pair_viscosity`) is the liquid's ``nu`` between liquid particles
+    and between liquid and a no-slip wall, the gas's between gas and gas or a no-slip wall
+    (the wall particles carry the wall's velocity), and 0 across the interface and against a
+    free-slip wall. The
     liquid's small ``nu`` damps its odd-even mode (docs/method.md); the gas's damps lattice noise.
     Both vanish on a linear velocity field over a full support, so neither touches the rigid
     slab nor the bulk of a uniform compression, and the Rayleigh–Plesset dynamics are those of
@@ -57,6 +59,9 @@ class Viscosity(Model):
 
     def rebuild(self, sim) -> None:
         self.nu_pair = pair_viscosity(sim.phi, sim.phj, self.partners)
+        slip = sim.parts.f.get("slip")
+        if slip is not None:      # a free-slip wall exerts no shear on either phase
+            self.nu_pair = self.nu_pair * (1.0 - slip[sim.pj])
 
     def accel(self, sim, st) -> np.ndarray:
         return viscous_accel(st.g, sim.parts.v, st.vol, self.nu_pair, sim.moment)
