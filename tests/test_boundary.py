@@ -96,9 +96,9 @@ def test_eq6_gradient_next_to_a_compressed_gas(squeeze):
     G = (p_i - p_inf) / (Y_S - Y_I)
     p = np.where(phase == LIQUID, p_i - G * (x[:, 1] - Y_I), p_i)
     gh = liquid_boundary(g, vol, W0, LC["sigma0"], LC["g_full"], TAB, DX)
-    rows = gh.corrected
     y = x[:n, 1]
-    assert rows.any() and np.all(y[rows] < Y_I + 3 * DX)  # the rows with gas in reach
+    assert np.array_equal(gh.corrected, phase[:n] == LIQUID)     # every liquid row
+    rows = gh.corrected & (y < Y_I + 3 * DX)                     # those with gas in reach
     ratio = {}
     for name, b in (("corrected", gh), ("plain", dataclasses.replace(gh, corrected=None))):
         a = pressure_accel(g, p, np.full(len(x), 1000.0), vol, p_inf, np.full(n, LC["moment"]),

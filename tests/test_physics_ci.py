@@ -53,8 +53,22 @@ TOL_PLANAR = 0.03       # e_R_2, e_P_2 against planar RP; measured 0.013 (1000:1
 TOL_CIRCULAR = 0.05     # against circular RP at dx 0.1; measured 0.038 / 0.042
 TOL_FREQ_GAS = 0.01     # ring-down frequency against the gas-inertia root; measured -0.11%
 TOL_FREQ_21 = 0.02      # against eq. 21 (massless gas; 1.2% above the gas-inertia root at 10:1)
-# |liquid_volume_drift| over the run; measured max 1.4e-7 (1000:1), 1.2e-6 (10:1), 9.8e-5 (circ.)
-TOL_DRIFT = {"planar": 1e-5, "circular": 5e-4}
+
+
+def sampling_bound(perimeter: float, area: float, dx: float = 0.1, h: float = 0.13) -> float:
+    """The liquid area's own resolution (diagnostics.liquid_area): a sample of spacing
+    ``s = dx/4`` next to the outline errs by up to ``s^2 / (8 h)`` per unit length of it, and a
+    moving outline can swing by twice that; relative to the area."""
+    s = dx / 4
+    return 2.0 * perimeter * s * s / (8.0 * h) / area
+
+
+# |liquid_volume_drift| (the liquid's area inside its outline) over the run: the sampling bound
+# (planar: two surfaces of width 1 on a slab of 3.5, 6.9e-4; circular: an annulus 0.5-1.5,
+# 2.4e-3), rounded up
+TOL_DRIFT = {"planar": 1e-3, "circular": 3e-3}
+assert TOL_DRIFT["planar"] > sampling_bound(2.0, 3.5)
+assert TOL_DRIFT["circular"] > sampling_bound(2 * np.pi * 2.0, np.pi * (1.5 ** 2 - 0.5 ** 2))
 
 
 # ------------------------------------------------------------------------------- the runs

@@ -487,7 +487,7 @@ def _shift_coeff(v):
     return None if 0.0 <= v < 0.7 else "must be in [0, 0.7): a shifting call is unstable above 0.73"
 
 
-DIAGNOSTIC_NAMES = ("bubble", "conservation")     # diagnostics.DIAGNOSTICS
+DIAGNOSTIC_NAMES = ("bubble", "conservation", "front")     # diagnostics.DIAGNOSTICS
 # particle fields [output] fields may name: those every run has (particles.Particles), and
 # those of the models that the fields file can hold (a model's field absent from a run is
 # not written)

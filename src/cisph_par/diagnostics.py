@@ -270,9 +270,32 @@ def _slab_sum(x: np.ndarray, weight: np.ndarray, i0: np.ndarray, i1: np.ndarray,
     return total
 
 
+def slab_radius(sim: Simulation) -> float:
+    """The planar bubble's ``R`` from where its liquid slab is: the liquid's mean height less
+    half its thickness ``H = R_inf - R0`` and the gas region's floor,
+    ``R = mean(y_liq) - H/2 - y_floor``; NaN without a liquid or a box-shaped gas region.
+
+    Why from the liquid, not from the gas's volumes ``sum m/rho``: the slab is rigid, so its
+    mean height moves exactly with the interface, whatever the gas's summed densities read; next
+    to side walls the calibration of the gas masses changes those volumes by 0.1% of the gas
+    (docs/validation.md, section 16)."""
+    from mpi4py import MPI
+    parts, n = sim.parts, sim.parts.n_owned
+    liq = parts.phase[:n] == LIQUID
+    ref = sim.cfg.reference
+    boxes = [r.shape for r in sim.cfg.regions if r.phase == "gas" and r.shape.type == "box"]
+    ysum, nliq = sim.comm.allreduce(np.array([np.sum(parts.x[:n][liq, -1]),
+                                              np.count_nonzero(liq)], float), MPI.SUM)
+    if not nliq or not boxes or ref.R_inf is None:
+        return float("nan")
+    floor = min(b.lower[-1] for b in boxes)
+    return ysum / nliq - 0.5 * (ref.R_inf - ref.R0) - floor
+
+
 def _bubble(sim: Simulation, geom: PairGeom) -> dict:
-    """The gas's area (volume in 3D), the radius it gives by the reference's geometry
-    (:func:`radius_from_area`), its mean pressure ``P_B``, and :func:`roughness`."""
+    """The gas's area (volume in 3D), the radius: by the reference's geometry from that area
+    (:func:`radius_from_area`), the planar one from its slab (:func:`slab_radius`), its mean
+    pressure ``P_B``, and :func:`roughness`."""
     from mpi4py import MPI
     parts, n = sim.parts, sim.parts.n_owned
     gas = parts.phase[:n] == GAS
@@ -280,7 +303,11 @@ def _bubble(sim: Simulation, geom: PairGeom) -> dict:
     area, psum, ngas = sim.comm.allreduce(
         np.array([np.sum(vol), np.sum(parts.p[:n][gas]), np.count_nonzero(gas)]), MPI.SUM)
     model = sim.cfg.reference.model
-    return {"R": radius_from_area(model, area, sim.cfg.domain) if ngas else float("nan"),
+    if model == "rp_planar" and ngas:
+        R = slab_radius(sim)
+    else:
+        R = radius_from_area(model, area, sim.cfg.domain) if ngas else float("nan")
+    return {"R": R,
             "P_B": psum / ngas if ngas else float("nan"), "gas_volume": area,
             "roughness": roughness(sim, geom)}
 

@@ -44,13 +44,16 @@ from .numerics import scatter_sum, unit as _unit
 @dataclass(frozen=True)
 class BoundaryTables:
     """Flat-boundary profiles of a square lattice of spacing ``dx`` against the distance ``d``
-    from a particle to the boundary: present Shepard fraction ``C``, missing moments ``M``, ``Q``."""
+    from a particle to the boundary: present Shepard fraction ``C``, missing moments ``M``, ``Q``
+    and ``T`` (the tangential second moment ``sum V |W'| t^2 / r``, ``t`` one tangential
+    coordinate)."""
 
     d: np.ndarray
     C: np.ndarray
     M: np.ndarray
     Q: np.ndarray
     d_max: float        # beyond it no support is missing
+    T: np.ndarray = None
 
     def distance(self, shepard: np.ndarray) -> np.ndarray:
         """Invert ``C``: the distance to a flat boundary that gives this Shepard fraction."""
@@ -58,6 +61,9 @@ class BoundaryTables:
 
     def moments(self, d: np.ndarray) -> tuple:
         return (np.interp(d, self.d, self.M, right=0.0), np.interp(d, self.d, self.Q, right=0.0))
+
+    def tangential(self, d: np.ndarray) -> np.ndarray:
+        return np.interp(d, self.d, self.T, right=0.0)
 
 
 def boundary_tables(kernel, h: float, dx: float, dim: int, n: int = 400) -> BoundaryTables:
@@ -81,6 +87,7 @@ def boundary_tables(kernel, h: float, dx: float, dim: int, n: int = 400) -> Boun
     row_w = np.bincount(k, weights=vol * w, minlength=2 * K + 1)
     row_m = np.bincount(k, weights=a1 * s, minlength=2 * K + 1)
     row_q = np.bincount(k, weights=a1 * s * s, minlength=2 * K + 1)
+    row_t = np.bincount(k, weights=a1 * pts[:, 0] ** 2, minlength=2 * K + 1)
     kk = np.arange(-K, K + 1)
     last = int(kk[row_w > 0].max())
     d_max = (last + 0.5) * dx
@@ -88,19 +95,24 @@ def boundary_tables(kernel, h: float, dx: float, dim: int, n: int = 400) -> Boun
     d = np.union1d(np.linspace(0.0, d_max, n), (np.arange(last + 1) + 0.5) * dx)
     frac = np.clip(kk[None, :] + 0.5 - d[:, None] / dx, 0.0, 1.0)   # missing fraction per row
     C = ((1.0 - frac) @ row_w) / row_w.sum()
-    return BoundaryTables(d, C, frac @ row_m, frac @ row_q, d_max)
+    return BoundaryTables(d, C, frac @ row_m, frac @ row_q, d_max, frac @ row_t)
 
 
 @dataclass
 class LiquidBoundary:
     """Per-step ghost data: ``theta`` per pair (1 off the gas interface), and per owned particle
-    the free-surface penalty weight ``w_pen`` (``sum V |F|`` units, as ``g_full - sum V |F|``)
-    and the eq. 6 term ``k_vec`` that multiplies ``p_a - P_inf``."""
+    the free-surface penalty weight ``w_pen`` (``sum V |F|`` units, as ``g_full - sum V |F|``),
+    the rows whose gradient is corrected (every liquid row) and the free surface's missing
+    support for that gradient."""
 
     theta: np.ndarray
     w_pen: np.ndarray
-    k_vec: np.ndarray
-    corrected: np.ndarray = None   # owned rows whose eq. 6 gradient is corrected (gas in reach)
+    corrected: np.ndarray = None   # owned rows whose eq. 6 gradient is corrected
+    # the free surface's missing support for the corrected gradient: the ghost values' sum
+    # ``(Q/d) n`` (times ``P_inf - p_a``) and its moment matrix ``Q n n + T (I - n n)``, each
+    # times the gate's ramp
+    miss_vec: np.ndarray = None
+    miss_mat: np.ndarray = None
 
 
 # Shepard fractions between which the free-surface ghost term is blended in. Why a gate: the
@@ -127,6 +139,24 @@ class _Sub:
         return scatter_sum(self.i, v, self.n)
 
 
+def surface_distance(q, n_fs: np.ndarray, dx: float) -> np.ndarray:
+    """A particle's distance to the free surface from the particles themselves: half a
+    spacing beyond the outermost neighbour above it along the normal ``n_fs``
+    (``dx/2 + max s_b`` over the liquid neighbours with ``s_b = n . (r_b - r_a) > dx/2`` and
+    a tangential offset under ``dx``; ``dx/2`` when none is above).
+
+    Why: the Shepard sum's distance is exact for a lattice row next to a flat surface but
+    reads a single particle moved out of the surface as closer to it, so its pressure drops
+    and the liquid under it pushes it further out (docs/validation.md, section 16); the
+    surface is where the outermost particles are, half a spacing beyond them."""
+    s = -np.einsum("pk,pk->p", n_fs[q.i], q.rij)
+    t = np.sqrt(np.maximum(np.einsum("pk,pk->p", q.rij, q.rij) - s * s, 0.0))
+    above = (q.phj == LIQUID) & (s > 0.5 * dx) & (t < dx) & (q.w > 0)
+    top = np.zeros(q.n)
+    np.maximum.at(top, q.i[above], s[above])
+    return 0.5 * dx + top
+
+
 def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_full: float,
                     tables: BoundaryTables, dx: float, floor: float = 0.25) -> LiquidBoundary:
     """Distances, normals and ghost weights for the owned liquid rows (zeros elsewhere).
@@ -148,7 +178,10 @@ def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_fu
     n_gas, _ = _unit(q.sum(np.where(gas_j, vj, 0.0)[:, None] * q.gradw))
     n_fs, _ = _unit(-q.sum(vj[:, None] * q.gradw))
     d_gas = np.maximum(tables.distance(colour), floor * dx)
-    d_fs = np.maximum(tables.distance(total / sigma0), floor * dx)
+    # the particles themselves bound the free surface: a row with no liquid above it is half
+    # a spacing below it, however the Shepard sum reads (docs/method.md, "Walls for the liquid")
+    d_fs = np.minimum(np.maximum(tables.distance(total / sigma0), floor * dx),
+                      surface_distance(q, n_fs, dx))
     # theta per liquid-gas pair: the gas particle's normal distance beyond the interface
     ig = np.flatnonzero(gas_j)
     s = -np.einsum("pk,pk->p", n_gas[q.i[ig]], q.rij[ig])
@@ -162,13 +195,14 @@ def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_fu
                     0.0)
     geo = np.maximum(g_full - q.sum(vj * np.abs(q.F)), 0.0)
     w_pen = ramp * M / d_fs + (1.0 - ramp) * geo
-    k_vec = (ramp * (M - Q / d_fs))[:, None] * n_fs
-    # rows with gas in reach and no free surface: their support is full but part of it is the
-    # gas's lattice (see pressure.corrected_gradient)
-    near_gas = np.zeros(n, bool)
-    near_gas[q.i[gas_j]] = True
-    corrected = near_gas & (total / sigma0 >= GATE[1])
-    return LiquidBoundary(th, w_pen, k_vec, corrected)
+    # every liquid row takes the corrected gradient (pressure.corrected_gradient), its missing
+    # free-surface support completed by the ghost values' tabulated sums
+    T = tables.tangential(d_fs)
+    nn = n_fs[:, :, None] * n_fs[:, None, :]
+    eye = np.eye(n_fs.shape[1])[None]
+    miss_mat = ramp[:, None, None] * (Q[:, None, None] * nn + T[:, None, None] * (eye - nn))
+    miss_vec = (ramp * Q / d_fs)[:, None] * n_fs
+    return LiquidBoundary(th, w_pen, liq, miss_vec, miss_mat)
 
 
 def _carried(p_j: np.ndarray, rho_j, rij: np.ndarray, body) -> np.ndarray:

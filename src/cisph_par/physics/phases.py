@@ -125,9 +125,28 @@ def _gravity(cfg, treatments: dict):
     return Gravity(cfg.physics.gravity) if cfg.physics.gravity is not None else None
 
 
+# Under gravity the relaxation time, unless the scene sets one, is this many particle-scale
+# gravity times sqrt(h/|g|). Why: a tank at rest given a 1e-3 m/s velocity noise went
+# unstable at the default tau = 1 (its disturbance grew tenfold a second) and stayed at rest
+# at 0.43 sqrt(h/|g|) (docs/validation.md, section 16).
+GRAVITY_RELAXATION = 0.4
+
+
+def relaxation_time(cfg) -> float:
+    """``[solver] relaxation_time``, or under gravity (when the scene does not set it) the
+    shorter of that and ``GRAVITY_RELAXATION sqrt(h / |g|)``."""
+    tau = cfg.solver.relaxation_time
+    set_here = "relaxation_time" in (cfg.raw.get("solver") or {})
+    if cfg.physics.gravity is None or set_here:
+        return tau
+    g = math.sqrt(sum(c * c for c in cfg.physics.gravity))
+    h = cfg.scene.h_factor * cfg.scene.dx
+    return min(tau, GRAVITY_RELAXATION * math.sqrt(h / g)) if g > 0 else tau
+
+
 def _relaxation(cfg, treatments: dict):
     from .ppe_rows import Relaxation
-    tau = cfg.solver.relaxation_time
+    tau = relaxation_time(cfg)
     return Relaxation(tau) if "liquid" in cfg.phases and math.isfinite(tau) else None
 
 

@@ -87,10 +87,15 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     return indptr, cols, vals, rhs
 
 
-def liquid_number_density(g: PairGeom, w0: float) -> np.ndarray:
+def liquid_number_density(g: PairGeom, w0: float, walls: bool = False) -> np.ndarray:
     """``sigma_a = W(0) + sum_{b liquid} W_ab`` for every owned particle (liquid neighbours only,
-    so it does not change when the gas next to the liquid compresses)."""
-    return w0 + g.sum(np.where(g.pairs(None, LIQUID), g.w, 0.0))
+    so it does not change when the gas next to the liquid compresses); with ``walls`` the wall
+    neighbours count too, so that a liquid particle pressed towards a wall reads as
+    compressed and the relaxation pushes it back."""
+    mask = g.pairs(None, LIQUID)
+    if walls:
+        mask = mask | g.pairs(None, WALL)
+    return w0 + g.sum(np.where(mask, g.w, 0.0))
 
 
 def density_relaxation(sigma: np.ndarray, sigma0: np.ndarray, tau: float) -> np.ndarray:
@@ -121,9 +126,9 @@ class Relaxation(Model):
 
     def start(self, sim) -> None:
         n = sim.parts.n_owned
-        sim.parts.f["sigma_ref"][:n] = liquid_number_density(sim.geom(), sim.w0)
+        sim.parts.f["sigma_ref"][:n] = liquid_number_density(sim.geom(), sim.w0, sim.liquid_wall)
 
     def target(self, sim, st) -> np.ndarray:
         rows = sim.liq_rows
-        sigma = liquid_number_density(st.g, sim.w0)[rows]
+        sigma = liquid_number_density(st.g, sim.w0, sim.liquid_wall)[rows]
         return density_relaxation(sigma, sim.parts.f["sigma_ref"][rows], self.tau)

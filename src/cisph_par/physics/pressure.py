@@ -29,9 +29,8 @@ def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
 
     ``ghost`` (optional, :class:`~.boundary.LiquidBoundary`): ghost-fluid values for the liquid.
     A gas neighbour ``b`` enters as ``p_a + (p_b - p_a)/theta_ab`` (the liquid's own field
-    extrapolated through the interface value), and the free-surface rows add
-    ``(p_a - P_inf) k_a``, the ghost neighbours beyond the surface. The rows next to the gas
-    (``ghost.corrected``) take :func:`corrected_gradient` instead.
+    extrapolated through the interface value), and every liquid row (``ghost.corrected``)
+    takes :func:`corrected_gradient`, its free-surface support completed by the ghost values.
 
     ``p_seen`` (optional, owned + ghost rows): the gas pressures the liquid sees
     (:func:`~.boundary.interface_gas_pressure`), used for the liquid's gas neighbours.
@@ -60,31 +59,35 @@ def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
     coef = np.where(g.pairs(GAS), p[g.i] + pj, np.where(g.pairs(LIQUID), pj - p_inf, 0.0))
     vj = vol[g.j] if vol_liq is None else np.where(g.pairs(LIQUID), vol_liq[g.j], vol[g.j])
     s = g.sum((vj * coef)[:, None] * g.gradw)
-    if ghost is not None:
-        s += (p[:n] - p_inf)[:, None] * ghost.k_vec      # zero off the liquid rows
     out = -s / (rho[:n] * moment)[:, None]
     if ghost is not None and ghost.corrected is not None and ghost.corrected.any():
         rows = ghost.corrected
-        out[rows] = -corrected_gradient(g, p, pj, vol if vol_liq is None else vol_liq,
-                                        rows)[rows] / rho[:n][rows][:, None]
+        out[rows] = -corrected_gradient(g, p, pj, vol if vol_liq is None else vol_liq, rows,
+                                        ghost, p_inf)[rows] / rho[:n][rows][:, None]
     return out
 
 
 def corrected_gradient(g: PairGeom, p: np.ndarray, pj: np.ndarray, vol: np.ndarray,
-                       rows: np.ndarray) -> np.ndarray:
+                       rows: np.ndarray, ghost=None, p_inf: float = 0.0) -> np.ndarray:
     """The eq. 6 gradient with the Bonet–Lok correction, on the owned ``rows`` (0 elsewhere)::
 
-        grad p_a = M_a^{-1} sum_b V_b (p_b - p_a) grad_a W_ab,
-        M_a = -sum_b V_b r_ab (x) grad_a W_ab,
+        grad p_a = M_a^{-1} [sum_b V_b (p_b - p_a) grad_a W_ab + (P_inf - p_a) (Q/d) n_a],
+        M_a = -sum_b V_b r_ab (x) grad_a W_ab + Q n_a n_a + T (I - n_a n_a),
 
-    ``p_b`` the values ``a`` sees (``pj`` per pair: ghost-extrapolated for gas neighbours).
-    Exact for a linear field on any neighbour set. Why: a liquid row next to the gas has a full
-    support, but the gas half of it is the gas's lattice, which the gas's compression changes;
-    the plain sum divided by the liquid lattice's moment ``m`` then gives the slab a force per
-    over-pressure that follows the gas's state, an error of the stiffness that does not fall
-    with ``dx`` (docs/validation.md, "The corrected gradient next to the gas"). Only rows
-    without a free surface in reach use it: there the missing neighbours carry ``P_inf``,
-    which a one-sided corrected sum would ignore."""
+    ``p_b`` the values ``a`` sees (``pj`` per pair: ghost-extrapolated for gas neighbours, the
+    solved wall pressure for wall neighbours); the last terms (``ghost``: the gate's ramp times
+    the flat half-space sums ``Q(d)``, ``T(d)`` of :func:`~.boundary.boundary_tables`) are the
+    free surface's missing neighbours at their ghost values, linear through ``P_inf`` at the
+    distance ``d``. Exact for a linear field on the present neighbours, whatever their order.
+
+    Why everywhere: under gravity the pressure's gradient is ``rho g`` throughout the liquid,
+    and the plain sum's error for a disordered support, ``(M_a/m - I) rho g``, is a force that
+    grows with the disorder it makes: a tank at rest given a 1e-3 velocity noise went unstable
+    from its floor up, at a rate that scaled as ``sqrt(g/dx)`` (docs/validation.md, section 16).
+    Next to the gas the support is full but part of it is the gas's lattice, which the gas's
+    compression changes; the plain sum divided by the liquid lattice's moment ``m`` there gave
+    the slab a force per over-pressure that followed the gas's state (docs/validation.md, "The
+    corrected gradient next to the gas")."""
     from .numerics import correction_matrix, inv_small, scatter_sum
     n, dim = g.n_owned, g.rij.shape[1]
     sel = rows[g.i]
@@ -93,6 +96,9 @@ def corrected_gradient(g: PairGeom, p: np.ndarray, pj: np.ndarray, vol: np.ndarr
     dp = pj[sel] - p[i]
     D = scatter_sum(i, dp[:, None] * vg, n)
     M = correction_matrix(i, g.rij[sel], vg, n)
+    if ghost is not None and ghost.miss_vec is not None:
+        D += (p_inf - p[:n])[:, None] * ghost.miss_vec
+        M += ghost.miss_mat
     out = np.zeros((n, dim))
     out[rows] = np.einsum("akl,al->ak", inv_small(M[rows]), D[rows])
     return out
