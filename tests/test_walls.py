@@ -51,8 +51,9 @@ def test_wall_weights_reproduce_a_field_linear_along_the_wall():
 
 @pytest.fixture(scope="module")
 def tank():
-    """The tank of config/hydrostatic_tank.toml to t = 1 (about 3 sqrt(H/g))."""
-    return run_to(config.load(TANK, ("time.t_end=1.0",)), 1.0)
+    """The tank of config/hydrostatic_tank.toml as shipped, to t = 10 (about 30 sqrt(H/g);
+    350 steps, about 10 s)."""
+    return run_to(config.load(TANK), 10.0)
 
 
 def test_tank_pressure_is_hydrostatic(tank):
@@ -68,17 +69,19 @@ def test_tank_pressure_is_hydrostatic(tank):
     assert abs(pr[bottom].mean() / (RHO * G * (H - tank.dx / 2)) - 1.0) < 0.01
 
 
-def test_tank_holds_its_liquid(tank):
-    """No liquid below the floor or beyond the side walls, and the liquid's area unchanged
-    (the wall's condition holds the liquid; its divergence alone would not). The issue's
-    "largest speed below 1e-3 sqrt(g H)" is not met (4e-3 m/s at the top corners by t = 1):
-    docs/validation.md, section 16."""
+def test_tank_stays_at_rest_in_its_walls(tank):
+    """At t = 10: the largest speed below 1e-3 sqrt(g H), the free surface flat within dx/10,
+    and no liquid nearer a wall than a quarter spacing (the lattice starts half a spacing
+    off): the issue's criteria for a tank at rest."""
     p, n = tank.parts, tank.parts.n_owned
     liq = p.phase[:n] == LIQUID
+    speed = np.linalg.norm(p.v[:n][liq], axis=1)
+    assert speed.max() < 1e-3 * math.sqrt(G * H)
     x = p.x[:n][liq]
-    assert x[:, 1].min() > 0.0 and x[:, 0].min() > 0.0 and x[:, 0].max() < 2.0
-    # no liquid particle closer to a wall than a quarter spacing (the lattice starts at dx/2)
-    assert x[:, 1].min() > 0.25 * tank.dx and min(x[:, 0].min(), 2.0 - x[:, 0].max()) > 0.25 * tank.dx
+    top = x[:, 1] > H - tank.dx
+    assert np.ptp(x[top, 1]) < 0.1 * tank.dx
+    assert x[:, 1].min() > 0.25 * tank.dx
+    assert min(x[:, 0].min(), 2.0 - x[:, 0].max()) > 0.25 * tank.dx
 
 
 def test_moving_wall_moves_at_its_velocity():

@@ -71,10 +71,9 @@ def wall_presence(g: PairGeom, vol: np.ndarray, is_wall: np.ndarray, w0: float,
     wall_j = g.pairs(None, WALL)
     fluid = g.sum(np.where(wall_j, 0.0, vw))
     side = sigma0 - vol[:n] * w0 - g.sum(np.where(wall_j, vw, 0.0))
-    # a wall point whose kernel is nearly all wall (deep in a concave corner) keeps its
-    # volume: its fluid side is too small to tell liquid from ambient, and weighs little
-    deep = side < 0.05 * sigma0
-    phi = np.where(deep, 1.0, fluid / np.maximum(side, 1e-300))
+    # a wall point with no fluid side at all (deep in the wall) keeps its volume; a small side
+    # is still told right, so a deep point above a free surface drops out like the first layer
+    phi = np.where(side > 1e-9 * sigma0, fluid / np.maximum(side, 1e-300), 1.0)
     ramp = np.clip((phi - PRESENCE[0]) / (PRESENCE[1] - PRESENCE[0]), 0.0, 1.0)
     return np.where(is_wall, vol[:n] * ramp, vol[:n])
 
