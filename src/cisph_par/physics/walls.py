@@ -142,9 +142,12 @@ def wall_rows(g: PairGeom, row: np.ndarray, p_inf: float, rho_l: float, ustar: n
     mask[rows] = True
     sel, alpha, S0 = wall_weights(g, normal, mask)
     i, j = g.i[sel], g.j[sel]
-    # ustar of a wall is its velocity; carried along the whole separation, so that a wall
-    # point whose weights fall back to Shepard's still reads a hydrostatic field exactly
-    carry = (rho_l / dt) * np.einsum("pk,pk->p", ustar[j] - ustar[i], g.rij[sel])
+    # ustar of a wall is its velocity; the flux is the normal one only: carried along the
+    # whole separation, a liquid particle falling along a wall on its own (the Shepard
+    # fallback) was held up by its wall's pressure as if it stood in a hydrostatic column
+    nv = normal[i]
+    carry = (rho_l / dt) * np.einsum("pk,pk->p", ustar[j] - ustar[i], nv) \
+        * np.einsum("pk,pk->p", nv, g.rij[sel])
     rhs_all = scatter_sum(i, alpha * carry, n)
     empty = S0 <= 0.0
     rhs_all[empty] = p_inf
