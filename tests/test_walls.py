@@ -114,3 +114,44 @@ def test_gas_starts_stratified_under_gravity():
     y = p.x[:n][gas, 1]
     expect = cfg.phases["gas"].rho * np.exp(2.0 * (y.max() - y) / c2)
     assert np.allclose(p.rho[:n][gas], expect, rtol=1e-8)
+
+
+# Koshizuka & Oka (1996): surge front Z/L at T = t sqrt(2 g / L)
+KO_T = np.array([0.381, 0.769, 1.153, 1.537, 1.935, 2.323, 2.719])
+KO_Z = np.array([1.111, 1.252, 1.505, 1.892, 2.241, 2.615, 3.003])
+
+
+@pytest.fixture(scope="module")
+def dam_break(tmp_path_factory):
+    """config/dam_break.toml as shipped (L/20, to t = 0.3 = T 3.5; about 20 s), through the
+    command line, its series read back."""
+    import csv
+    from cisph_par.cli import main
+    out = tmp_path_factory.mktemp("dam") / "run"
+    assert main(["run", str(ROOT / "config" / "dam_break.toml"), "--out", str(out),
+                 "--quiet"]) == 0
+    rows = list(csv.DictReader(open(out / "series.csv")))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def test_dam_break_front_starts_as_the_experiment(dam_break):
+    """The front's first measured point (T = 0.381, the column's collapse under gravity
+    against the floor and the wall) within 5% of the experiment, and the front never
+    recedes before it reaches the far wall. The later points run ahead of the experiment
+    (docs/validation.md, section 17): not asserted, the issue is open."""
+    L, g = 0.146, 9.81
+    T = dam_break["t"] * math.sqrt(2 * g / L)
+    Z = dam_break["front_x"] / L
+    assert abs(np.interp(KO_T[0], T, Z) / KO_Z[0] - 1.0) < 0.05
+    before = Z < 3.9
+    assert np.all(np.diff(Z[before]) >= -1e-9)
+
+
+def test_dam_break_stays_in_its_tank(dam_break):
+    """No particle leaves the tank (the run would stop with exit 3), and the liquid's height
+    falls from 2L as the column collapses, until the surge runs up the far wall (T > 2.5)."""
+    h = dam_break["front_height"]
+    T = dam_break["t"] * math.sqrt(2 * 9.81 / 0.146)
+    assert h[0] == pytest.approx(0.292, abs=1e-9)
+    falling = h[T < 2.5]
+    assert np.all(np.diff(falling) <= 1e-9) and falling[-1] < 0.75 * h[0]
