@@ -37,6 +37,7 @@ ROOT = Path(__file__).resolve().parent.parent
 # name -> (scene file, overrides). Everything else as shipped.
 RUNS = {
     "planar_1000": ("config/planar_rp_1000.toml", ()),
+    "planar_gravity_1000": ("config/planar_rp_gravity_1000.toml", ()),
     "planar_10": ("config/planar_rp_10.toml", ()),
     # dx 0.1, not the scene's 0.05: the first period at 10:1 (13 s on one rank)
     "circular_10": ("config/circular_rp_10.toml", ("scene.dx=0.1", "time.t_end=30")),
@@ -129,6 +130,11 @@ def run_planar_1000(runs):
 
 
 @pytest.fixture(scope="module")
+def run_planar_gravity_1000(runs):
+    return runs.get("planar_gravity_1000")
+
+
+@pytest.fixture(scope="module")
 def run_planar_10(runs):
     return runs.get("planar_10")
 
@@ -164,7 +170,11 @@ def ambient(sc: dict):
 def theory(sc: dict, t: np.ndarray):
     """Rayleigh-Plesset, written out here: ``(R(t), P_B(t))`` at the times ``t``.
 
-    planar (eq. 16):   ``R'' = (P_B - P_inf) / (rho_L H)``, ``H = R_inf0 - R0``, ``P_B = P_B0 R0/R``
+    planar (eq. 16):   ``R'' = (P_B - P_inf) / (rho_L H)``, ``H = R_inf0 - R0``, ``P_B = P_B0 R0/R``;
+                       under gravity ``g`` (down the last axis) ``R'' = (P_top - P_inf) / (rho_L H)
+                       - g``, the gas column isothermal and hydrostatic with a fixed mass
+                       ``M = P_B0 (exp(g R0/c^2) - 1) / g`` per width, ``P_top = M g /
+                       (exp(g R / c^2) - 1)`` at the interface, ``P_B = M c^2 / R`` its mean
     circular (eq. 15): ``R R'' ln(Ri/R) + R'^2 ln(Ri/R) + (R^2/Ri^2 - 1) R'^2 / 2
                        = (P_B - P_inf - S/R) / rho_L - 2 nu R' (1/R - R/Ri^2)``,
                        ``Ri^2 = Ri0^2 - R0^2 + R^2`` (liquid area), ``P_B = P_B0 (R0/R)^2``
@@ -175,6 +185,19 @@ def theory(sc: dict, t: np.ndarray):
     R0, Ri0, rho = float(ref["R0"]), float(ref["R_inf"]), float(liq["rho"])
     P_B0 = float(ref.get("P_B0", float(gas["rho"]) * float(gas["c"]) ** 2))
     p_inf = ambient(sc)
+    grav = -float(sc.get("physics", {}).get("gravity", [0.0])[-1])
+    if ref["model"] == "rp_planar" and grav > 0:
+        H, c2 = Ri0 - R0, float(gas["c"]) ** 2
+        M = P_B0 * math.expm1(grav * R0 / c2) / grav
+
+        def rhs(tt, y):
+            top = M * grav / math.expm1(grav * y[0] / c2)
+            return (y[1], (top - p_inf(tt)) / (rho * H) - grav)
+        sol = solve_ivp(rhs, (0.0, float(t[-1])), [R0, 0.0], method="DOP853", rtol=1e-11,
+                        atol=[1e-13 * R0, 1e-13 * R0], dense_output=True)
+        assert sol.success, sol.message
+        R = sol.sol(t)[0]
+        return R, M * c2 / R
     if ref["model"] == "rp_planar":
         H, d = Ri0 - R0, 1
 
@@ -245,6 +268,13 @@ def test_planar_1000_follows_planar_rp(run_planar_1000):
     check_against_theory(run_planar_1000, TOL_PLANAR, 70.0)
     check_ambient(run_planar_1000)
     check_drift(run_planar_1000, TOL_DRIFT["planar"])
+
+
+def test_planar_under_gravity_follows_planar_rp_with_its_weight(run_planar_gravity_1000):
+    """The planar bubble under gravity (the slab's weight 10% of P_inf, the gas stratified):
+    against planar RP with the slab's weight and the gas column's hydrostatic profile."""
+    check_against_theory(run_planar_gravity_1000, TOL_PLANAR, 70.0)
+    check_drift(run_planar_gravity_1000, TOL_DRIFT["planar"])
 
 
 def test_planar_10_follows_planar_rp(run_planar_10):

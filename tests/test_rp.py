@@ -4,6 +4,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import pytest
@@ -209,3 +210,116 @@ def test_problem_from_config_and_cmd_rp(tmp_path: Path, capsys: pytest.CaptureFi
     assert rp.problem_from_config(config.load(path)) is None
     with pytest.raises(InputError):
         cmd_rp(config.load(path), tmp_path / "none")
+
+
+# --- planar RP under gravity -------------------------------------------------------------------
+
+GRAVITY_SCENE = Path(__file__).resolve().parent.parent / "config" / "planar_rp_gravity_1000.toml"
+
+
+def planar_g(g: float, *, c2: float = 1.0, amplitude: float = 0.0, R_init: Optional[float] = None,
+             P_B0: Optional[float] = None) -> rp.RPProblem:
+    """Unit slab (R0 = 1, H = 1, rho_L = 1, p0 = 1, natural period 2 pi) under gravity ``g``, in
+    equilibrium (``P_B0 = p0 + rho_L H g``) unless ``P_B0`` is given; forcing period 20."""
+    amb = rp.AmbientPressure(1.0, amplitude, 20.0) if amplitude else rp.AmbientPressure(1.0)
+    return rp.RPProblem("rp_planar", 1.0, 2.0, 1.0 + g if P_B0 is None else P_B0, 1.0, amb,
+                        R_init=R_init, g=g, c2=c2)
+
+
+def test_planar_gravity_tends_to_no_gravity() -> None:
+    # Forced and 5% off equilibrium, over two forcing periods; same P_B0 for both, so the
+    # difference is the physics' O(g) (both the weight rho_L H g and g R0/c^2 are 1e-9 here).
+    base = planar_g(0.0, amplitude=0.1, R_init=1.05, P_B0=1.0)
+    a = rp.solve(base, 40.0, method="adaptive")
+    diffs = {}
+    for g in (1e-9, 1e-10):
+        b = rp.solve(dataclasses.replace(base, g=g), 40.0, method="adaptive")
+        for name in ("R", "P_B"):
+            diffs[g, name] = float(np.max(np.abs(getattr(b, name) / getattr(a, name) - 1.0)))
+            print(f"g = {g:g} vs g = 0: max relative difference in {name} = {diffs[g, name]:.2e}")
+    for name in ("R", "P_B"):
+        assert diffs[1e-9, name] < 1e-8
+        assert diffs[1e-9, name] / diffs[1e-10, name] == pytest.approx(10.0, rel=0.01)  # linear in g
+    weak = dataclasses.replace(base, g=1e-9)
+    R = np.linspace(0.5, 2.0, 7)
+    np.testing.assert_allclose(rp.gas_top_pressure(weak, R), base.P_B0 * base.R0 / R, rtol=1e-8)
+    assert rp.natural_frequency(weak) == pytest.approx(rp.natural_frequency(base), rel=1e-8)
+
+
+def test_planar_gravity_equilibrium_at_rest() -> None:
+    # The shipped scene: P_B0 = rho_g c^2 at the gas's top = p0 + rho_L H g = 22.
+    from cisph_par import config
+    problem = rp.problem_from_config(config.load(GRAVITY_SCENE))
+    H = problem.R_inf0 - problem.R0
+    assert problem.g == pytest.approx(2.0 / 3500.0, rel=1e-15) and problem.c2 == pytest.approx(20.0, rel=1e-14)
+    assert problem.P_B0 == pytest.approx(problem.p_inf.p0 + problem.rho_L * H * problem.g, rel=1e-14)
+    assert problem.P_B0 == pytest.approx(22.0, rel=1e-14)
+    still = dataclasses.replace(problem, p_inf=rp.AmbientPressure(problem.p_inf.p0))
+    T = 1.0 / rp.natural_frequency(still)
+    for method in ("rk4", "adaptive"):
+        sol = rp.solve(still, T, method=method)
+        drift = float(np.max(np.abs(sol.R / problem.R0 - 1.0)))
+        print(f"{method}: at equilibrium under gravity, max |R/R0 - 1| over a period = {drift:.1e}")
+        assert drift < 1e-10
+
+
+def test_planar_gravity_frequency_matches_linearisation() -> None:
+    g, c2 = 0.5, 1.0                      # a R0 = g R0 / c^2 = 0.5: the stratification matters
+    eps = 1e-4
+    problem = planar_g(g, c2=c2, R_init=1.0 + eps)
+    R0, H, rho, P_B0 = problem.R0, problem.R_inf0 - problem.R0, problem.rho_L, problem.P_B0
+    # By hand: P_top(R) = M_g g / (exp(g R/c^2) - 1), M_g = P_B0 (exp(g R0/c^2) - 1) / g, so
+    # dP_top/dR = -M_g g (g/c^2) exp(g R/c^2) / (exp(g R/c^2) - 1)^2 and, the weight being
+    # constant, omega^2 = -(dP_top/dR at R0) / (rho_L H).
+    a = g / c2
+    M_g = P_B0 * (math.exp(a * R0) - 1.0) / g
+    dP_dR = -M_g * g * a * math.exp(a * R0) / (math.exp(a * R0) - 1.0) ** 2
+    f_hand = math.sqrt(-dP_dR / (rho * H)) / (2 * math.pi)
+    assert rp.natural_frequency(problem) == pytest.approx(f_hand, rel=1e-12)
+    f_no_g = math.sqrt(P_B0 / (rho * H * R0)) / (2 * math.pi)   # eq. 21 with the same P_B0
+    assert abs(f_hand / f_no_g - 1.0) > 0.1                       # the test can tell them apart
+    T = 1.0 / f_hand
+    sol = rp.solve(problem, 10 * T, T / 200, method="adaptive")
+    f_num, n = crossing_frequency(sol.t, sol.R - R0)
+    rel = abs(f_num / f_hand - 1.0)
+    print(f"gravity a R0 = {a * R0}: f_linear = {f_hand:.10g} (eq. 21: {f_no_g:.6g}), "
+          f"f_measured = {f_num:.10g} over {n} periods, rel. error {rel:.2e}")
+    assert n >= 9 and rel < 1e-4
+
+
+@pytest.mark.parametrize("R", [0.6, 1.0, 1.7])
+def test_planar_gravity_gas_column(R: float) -> None:
+    problem = planar_g(0.5, c2=0.8, P_B0=1.3)
+    c2 = problem.c2
+    M_g = rp.gas_column_mass(problem)
+    # Gauss–Legendre on [0, R]: exact to rounding for exp over a few scale heights.
+    xg, wg = np.polynomial.legendre.leggauss(40)
+    y, w = 0.5 * R * (xg + 1.0), 0.5 * R * wg
+    p = rp.gas_column_pressure(problem, R, y)
+    mean = float(np.sum(w * p)) / R
+    assert M_g * c2 / R == pytest.approx(mean, rel=1e-10)                 # P_B: the column's mean
+    assert float(rp.bubble_pressure(problem, R)) == pytest.approx(mean, rel=1e-10)
+    assert float(np.sum(w * p)) / c2 == pytest.approx(M_g, rel=1e-10)       # the mass is conserved
+    # hydrostatic: dp/dy = -rho g = -(p/c^2) g, and the top holds P_top
+    assert float(rp.gas_column_pressure(problem, R, R)) == pytest.approx(float(rp.gas_top_pressure(problem, R)),
+                                                                        rel=1e-15)
+    assert float(rp.gas_top_pressure(problem, problem.R0)) == pytest.approx(problem.P_B0, rel=1e-14)
+
+
+def test_planar_gravity_refusals(tmp_path: Path) -> None:
+    from cisph_par import config
+    amb = rp.AmbientPressure(1.0)
+    with pytest.raises(InputError, match="physics.gravity"):
+        rp.RPProblem("rp_circular", 1.0, 2.0, 1.0, 1.0, amb, g=1.0, c2=1.0)
+    with pytest.raises(InputError):
+        rp.RPProblem("rp_planar", 1.0, 2.0, 1.0, 1.0, amb, g=-1.0, c2=1.0)
+    with pytest.raises(ValueError, match="gravity"):
+        rp.energy(planar_g(0.5), 1.0, 0.0)
+    for bad in ("[0.1, -1.0]", "[0.0, 1.0]"):               # across the slab; away from the floor
+        with pytest.raises(InputError, match="physics.gravity"):   # refused as the scene loads
+            config.load(GRAVITY_SCENE, (f"physics.gravity={bad}",))
+    assert rp.problem_from_config(config.load(GRAVITY_SCENE, ("physics.gravity=[0.0, 0.0]",))).g == 0.0
+    path = tmp_path / "s.toml"
+    path.write_text(SCENE.format(c=math.sqrt(21.0 / 100.0), model="rp_circular"))
+    with pytest.raises(InputError, match="physics.gravity"):
+        config.load(path, ("physics.gravity=[0.0, -1.0]",))

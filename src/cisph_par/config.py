@@ -450,11 +450,24 @@ def _optional_sections(raw: dict, dim: int, preset: dict) -> dict:
                          f"'{ref.model}' (its errors are of the bubble's R and P_B)")
     _check_output_counts(time, out)
     phys = _section(raw, "physics", Physics, {"gravity": (_vec(dim), None, None)}) or Physics()
+    _check_gravity_reference(ref, phys)
     shift = _section(raw, "shifting", Shifting, {
         "coeff": (_float, 0.05, _shift_coeff), "interval": (_int, 1, _positive),
         "max_frac": (_float, 0.1, _positive)})
     return dict(ambient=amb, time=time, reference=ref, solver=solver, surface_tension=st,
                 output=out, physics=phys, shifting=shift)
+
+
+def _check_gravity_reference(ref: Reference, phys: Physics) -> None:
+    """A reference that does not carry gravity is refused before the run, not after it."""
+    g = phys.gravity
+    if ref.model == "none" or g is None or not any(g):
+        return
+    if ref.model != "rp_planar":
+        raise InputError(f"physics.gravity: the {ref.model} reference does not carry gravity")
+    if any(g[:-1]) or not g[-1] < 0.0:
+        raise InputError("physics.gravity: rp_planar takes gravity only along -y (the last "
+                         "axis, onto the floor)")
 
 
 PETSC_INT_MAX = 2**31 - 1      # PetscInt is 32-bit in the usual builds

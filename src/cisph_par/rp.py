@@ -3,7 +3,7 @@
 Four models, all with an isothermal gas ``P_B = P_B0 (R0/R)^d`` (``d`` = 1, 2, 3):
 
 * ``rp_planar``          eq. 16, ``R'' = (P_B - P_inf) / (rho_L H)``, slab thickness ``H = R_inf0 - R0``
-  constant (the free surface moves with the slab).
+  constant (the free surface moves with the slab); optionally under gravity (below).
 * ``rp_circular``        eq. 15 with surface tension ``S/R`` (2D Young–Laplace); the outer radius
   follows liquid-area conservation ``R_inf^2 = R_inf0^2 - R0^2 + R^2`` (docs/method.md).
 * ``rp_spherical``       eq. 7, unbounded liquid, viscosity ``4 nu R'/R`` and tension ``2S/R``.
@@ -15,6 +15,12 @@ the normal-stress balance on the two surfaces, ``2 mu du/dr`` (the SPH liquid ma
 given a small ``nu``); with ``nu_L = 0`` the printed equations are recovered exactly. Surface
 tension acts on the bubble interface only, as in the paper (the free surface is where the SPH
 imposes ``P_inf``).
+
+Beyond the paper: the planar model under gravity ``g`` (magnitude, pointing to -y, onto the
+floor). The slab obeys ``rho_L H R'' = P_top(R) - P_inf(t) - rho_L H g``, and the gas column
+``0 <= y <= R`` below it is isothermal and in hydrostatic balance at every instant (its sound
+crossing time ``R/c`` is tiny against the slab's period): ``p(y) = P_top exp(a (R - y))``,
+``a = g/c^2``, with a fixed mass per unit width ``M_g``. See :func:`gas_top_pressure`.
 
 The paper integrates with classical RK4 (``method="rk4"``); ``method="adaptive"`` is scipy's
 DOP853 with tight tolerances, the independent check used by the tests.
@@ -38,7 +44,12 @@ _DIM = {"rp_planar": 1, "rp_circular": 2, "rp_spherical": 3, "rp_spherical_shell
 @dataclass(frozen=True)
 class RPProblem:
     """One Rayleigh–Plesset problem. ``R_init`` (default ``R0``) perturbs the start; ``P_B``
-    always refers to ``R0``: ``P_B = P_B0 (R0/R)^d``."""
+    always refers to ``R0``: ``P_B = P_B0 (R0/R)^d``.
+
+    ``g`` (planar only) is the magnitude of gravity along -y and ``c2`` the gas's ``c^2``
+    (``inf``: a weightless gas); with ``g > 0``, ``P_B0`` is the pressure at the gas's *top*
+    at ``R0`` (the scene's ``rho c^2``: ``[phase.gas] rho`` is the density there), and the
+    equilibrium is ``P_B0 = P_inf(0) + rho_L H g``."""
 
     model: str
     R0: float
@@ -50,6 +61,8 @@ class RPProblem:
     nu_L: float = 0.0
     dRdt0: float = 0.0
     R_init: Optional[float] = None
+    g: float = 0.0
+    c2: float = math.inf
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -58,6 +71,10 @@ class RPProblem:
             raise InputError("reference: R0, rho_L and P_B0 must be positive")
         if self.model != "rp_spherical" and (self.R_inf0 is None or not self.R_inf0 > self.R0):
             raise InputError(f"reference.R_inf: {self.model} needs R_inf > R0 (got {self.R_inf0})")
+        if not (self.g >= 0.0 and math.isfinite(self.g) and self.c2 > 0.0):
+            raise InputError(f"reference: gravity g must be finite and >= 0, c^2 > 0 (got {self.g}, {self.c2})")
+        if self.g != 0.0 and self.model != "rp_planar":
+            raise InputError(f"physics.gravity: the {self.model} reference does not carry gravity")
 
     @property
     def dim(self) -> int:
@@ -68,6 +85,11 @@ class RPProblem:
     def r_start(self) -> float:
         """Initial radius: ``R_init`` if given, else ``R0``."""
         return self.R0 if self.R_init is None else float(self.R_init)
+
+    @property
+    def a(self) -> float:
+        """The gas column's inverse scale height ``a = g / c^2`` (0 without gravity)."""
+        return self.g / self.c2
 
 
 @dataclass
@@ -88,8 +110,44 @@ class RPSolution:
 
 
 def bubble_pressure(problem: RPProblem, R: Any) -> Any:
-    """Isothermal gas, ``P_B = P_B0 (R0/R)^d``."""
-    return problem.P_B0 * (problem.R0 / np.asarray(R, dtype=float)) ** problem.dim
+    """Isothermal gas, ``P_B = P_B0 (R0/R)^d``.
+
+    Planar under gravity: the gas's *mean* pressure over its column, ``M_g c^2 / R =
+    P_B0 expm1(a R0) / (a R)`` (:func:`gas_column_mass`), because that is what the run's ``P_B``
+    measures (the mean of the gas particles' pressures, ``diagnostics._bubble``). It tends to
+    ``P_B0 R0/R`` as ``a -> 0``."""
+    R = np.asarray(R, dtype=float)
+    a = problem.a
+    if a == 0.0:
+        return problem.P_B0 * (problem.R0 / R) ** problem.dim
+    return problem.P_B0 * math.expm1(a * problem.R0) / (a * R)
+
+
+def gas_column_mass(problem: RPProblem) -> float:
+    """Planar gas mass per unit width, fixed by the start: ``P_top(R0) = P_B0`` in
+    ``p(y) = P_top exp(a (R - y))`` gives ``M_g = int_0^R0 p/c^2 dy = P_B0 (exp(g R0/c^2) - 1)/g``
+    (``P_B0 R0 / c^2`` without gravity; 0 for a weightless gas, ``c2 = inf``)."""
+    a, R0 = problem.a, problem.R0
+    return problem.P_B0 / problem.c2 * (math.expm1(a * R0) / a if a else R0)
+
+
+def gas_top_pressure(problem: RPProblem, R: Any) -> Any:
+    """Pressure at the top of the planar gas column (what the slab feels), for a column of
+    fixed mass ``M_g`` in hydrostatic balance: ``int_0^R P_top exp(a (R - y)) / c^2 dy = M_g``
+    gives ``P_top(R) = M_g g / (exp(g R/c^2) - 1) = P_B0 expm1(a R0) / expm1(a R)``, which
+    tends to the isothermal ``P_B0 R0/R`` (eq. 16) as ``g -> 0``. Why hydrostatic at every
+    instant: the gas's sound crossing time ``R/c`` (0.56 in planar_rp_gravity_1000) is tiny
+    against the slab's period (125); its inertia is neglected, as in eq. 16."""
+    R = np.asarray(R, dtype=float)
+    a = problem.a
+    if a == 0.0:
+        return problem.P_B0 * problem.R0 / R
+    return problem.P_B0 * math.expm1(a * problem.R0) / np.expm1(a * R)
+
+
+def gas_column_pressure(problem: RPProblem, R: float, y: Any) -> Any:
+    """The hydrostatic planar gas column ``p(y) = P_top(R) exp(g (R - y)/c^2)``, ``0 <= y <= R``."""
+    return gas_top_pressure(problem, R) * np.exp(problem.a * (R - np.asarray(y, dtype=float)))
 
 
 def _acceleration(problem: RPProblem) -> Callable[[float, float, float], float]:
@@ -98,9 +156,19 @@ def _acceleration(problem: RPProblem) -> Callable[[float, float, float], float]:
     pb0, rho, S, nu, pinf = problem.P_B0, problem.rho_L, problem.S, problem.nu_L, problem.p_inf.scalar
     if m == "rp_planar":
         H = problem.R_inf0 - R0  # slab thickness, constant (eq. 16)
+        # Under gravity rho_L H R'' = P_top(R) - P_inf - w, w = rho_L H g the slab's weight.
+        a, w = problem.a, rho * H * problem.g
+        if a == 0.0 and w == 0.0:
+            def acc(t: float, R: float, V: float) -> float:
+                return (pb0 * R0 / R - pinf(t)) / (rho * H)
+        elif a == 0.0:
+            def acc(t: float, R: float, V: float) -> float:
+                return (pb0 * R0 / R - pinf(t) - w) / (rho * H)
+        else:
+            top = pb0 * math.expm1(a * R0)  # P_top(R) = top / expm1(a R)
 
-        def acc(t: float, R: float, V: float) -> float:
-            return (pb0 * R0 / R - pinf(t)) / (rho * H)
+            def acc(t: float, R: float, V: float) -> float:
+                return (top / math.expm1(a * R) - pinf(t) - w) / (rho * H)
     elif m == "rp_circular":
         c2 = problem.R_inf0 ** 2 - R0 ** 2  # liquid area / pi
 
@@ -205,8 +273,11 @@ def _linear_coefficients(problem: RPProblem) -> tuple[float, float]:
     """``(omega0^2, 2 beta)`` of the linearisation ``x'' + 2 beta x' + omega0^2 x = 0`` about R0."""
     m, R0, pb0, rho, S, nu = problem.model, problem.R0, problem.P_B0, problem.rho_L, problem.S, problem.nu_L
     if m == "rp_planar":
-        H = problem.R_inf0 - R0
-        return pb0 / (rho * H * R0), 0.0                                   # eq. 20
+        H, a = problem.R_inf0 - R0, problem.a
+        if a == 0.0:
+            return pb0 / (rho * H * R0), 0.0                               # eq. 20
+        # -dP_top/dR at R0 = P_B0 a exp(a R0) / expm1(a R0); the weight is constant.
+        return pb0 * a * math.exp(a * R0) / (math.expm1(a * R0) * rho * H), 0.0
     if m == "rp_circular":
         lg = math.log(problem.R_inf0 / R0)
         w2 = (2.0 * pb0 - S / R0) / (rho * R0 ** 2 * lg)                   # eq. 25 with S, ln(R_inf0/R0)
@@ -223,7 +294,9 @@ def _linear_coefficients(problem: RPProblem) -> tuple[float, float]:
 def natural_frequency(problem: RPProblem, damped: bool = True) -> float:
     """Linear natural frequency ``f = omega/(2 pi)`` in Hz about ``R0`` at ``P_inf(0)``.
 
-    * planar (eq. 21):     ``omega^2 = P_B0 / (rho_L H R0)``
+    * planar (eq. 21):     ``omega^2 = P_B0 / (rho_L H R0)``; under gravity
+      ``omega^2 = -(dP_top/dR)(R0) / (rho_L H) = P_B0 a e^(a R0) / (rho_L H (e^(a R0) - 1))``,
+      ``a = g/c^2`` (:func:`gas_top_pressure`), which tends to eq. 21 as ``a -> 0``
     * circular (eq. 15 linearised; eq. 26 inverts the log and drops S):
       ``omega^2 = (2 P_B0 - S/R0) / (rho_L R0^2 ln(R_inf0/R0))``
     * spherical (Minnaert with tension): ``omega^2 = (3 P_B0 - 2S/R0) / (rho_L R0^2)``
@@ -231,7 +304,8 @@ def natural_frequency(problem: RPProblem, damped: bool = True) -> float:
 
     With viscosity, ``damped=True`` returns the observed frequency ``sqrt(omega0^2 - beta^2)``
     of ``x'' + 2 beta x' + omega0^2 x = 0`` (``2 beta = 4 nu / R0^2`` for eq. 7).
-    The equilibrium assumed is ``P_B0 = P_inf(0) + (d-1) S / R0``.
+    The equilibrium assumed is ``P_B0 = P_inf(0) + (d-1) S / R0`` (planar under gravity
+    ``P_B0 = P_inf(0) + rho_L H g``).
     """
     w2, two_beta = _linear_coefficients(problem)
     if damped:
@@ -272,7 +346,11 @@ def energy(problem: RPProblem, R: Any, dRdt: Any) -> Any:
     * spherical: ``E = 2 pi rho_L R^3 R'^2 - 4 pi P_B0 R0^3 ln(R/R0) + 4/3 pi p0 (R^3 - R0^3)
       + 4 pi S (R^2 - R0^2)``; the shell replaces ``R^3`` in the kinetic term by
       ``R^4 (1/R - 1/R_inf)``, ``R_inf^3 = R_inf0^3 - R0^3 + R^3``.
+
+    Not under gravity (``problem.g != 0`` is refused: nothing uses it there).
     """
+    if problem.g != 0.0:
+        raise ValueError("energy: not derived under gravity (problem.g != 0)")
     R = np.asarray(R, dtype=float)
     V = np.asarray(dRdt, dtype=float)
     R0, pb0, rho, S, p0 = problem.R0, problem.P_B0, problem.rho_L, problem.S, problem.p_inf.p0
@@ -304,9 +382,28 @@ def _liquid_and_gas(phases: Any) -> tuple[Any, Any]:
     return liquid, gas
 
 
+def _gravity(cfg: Any, model: str, gas: Any) -> tuple[float, float]:
+    """``(g, c^2)`` for the reference: ``g = -gravity[-1]`` from ``[physics] gravity`` and ``c^2``
+    from the gas phase. Only ``rp_planar`` carries gravity, and only along the slab's axis
+    (the last) pointing to -y, the floor (there ``[phase.gas] rho`` is the gas's top density,
+    ``scene.stratified_gas``); anything else is refused rather than compared wrongly."""
+    phys = getattr(cfg, "physics", None)
+    grav = None if phys is None else getattr(phys, "gravity", None)
+    if grav is None or not any(float(c) for c in grav):
+        return 0.0, math.inf
+    if model != "rp_planar":
+        raise InputError(f"physics.gravity: the {model} reference does not carry gravity")
+    if any(float(c) for c in grav[:-1]) or not float(grav[-1]) < 0.0:
+        raise InputError("physics.gravity: rp_planar takes gravity only along -y (the last axis, onto the floor)")
+    if gas is None or getattr(gas, "c", None) is None:
+        raise InputError("physics.gravity: rp_planar under gravity needs the isothermal gas phase's c")
+    return -float(grav[-1]), float(gas.c) ** 2
+
+
 def problem_from_config(cfg: Any) -> Optional[RPProblem]:
-    """The scene's RP problem (``[reference]``, ``[ambient]``, phases, surface tension), or None
-    when ``reference.model = "none"``. ``P_B0`` defaults to the gas phase's ``rho c^2``."""
+    """The scene's RP problem (``[reference]``, ``[ambient]``, phases, surface tension, gravity),
+    or None when ``reference.model = "none"``. ``P_B0`` defaults to the gas phase's ``rho c^2``
+    (under gravity the pressure at the gas's top, where ``rho`` is stated)."""
     ref = cfg.reference
     if ref.model in (None, "none"):
         return None
@@ -319,9 +416,10 @@ def problem_from_config(cfg: Any) -> Optional[RPProblem]:
             raise InputError("reference.P_B0: not given and the scene has no isothermal gas phase")
         P_B0 = gas.rho * gas.c ** 2
     st = getattr(cfg, "surface_tension", None)
+    g, c2 = _gravity(cfg, ref.model, gas)
     return RPProblem(model=ref.model, R0=float(ref.R0),
                      R_inf0=None if ref.R_inf is None else float(ref.R_inf),
                      P_B0=float(P_B0), rho_L=float(liquid.rho),
                      p_inf=ambient_from_config(cfg.ambient),
                      S=0.0 if st is None else float(st.sigma),
-                     nu_L=float(getattr(liquid, "nu", 0.0) or 0.0))
+                     nu_L=float(getattr(liquid, "nu", 0.0) or 0.0), g=g, c2=c2)
