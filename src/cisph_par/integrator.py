@@ -85,10 +85,6 @@ class Simulation:
         # the liquid's flat-boundary tables (ghost boundary values), shared by its models
         self.tables = (boundary_tables(self.kernel, self.h, self.dx, self.dim)
                        if cfg.solver.boundary == "ghost" and self.liq is not None else None)
-        # the liquid rows' diagonal on a full lattice, (2 / rho_L) g_full: the wall rows are
-        # scaled to it so the PPE is evenly scaled
-        self.ppe_scale = (2.0 * self.lc_liq["g_full"] / self.liq.rho
-                          if self.liq is not None else 1.0)
         self.models = build_models(cfg)
         self.hooks = {k: [m for m in self.models if overrides(m, k)] for k in HOOKS}
         self.gas_law = next((m for m in self.models if m.name == "gas law"), None)

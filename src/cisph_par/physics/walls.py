@@ -180,6 +180,11 @@ class LiquidWall(Model):
     name = "liquid wall"
     fields = (("p_wl", float, False),)
 
+    def setup(self, sim) -> None:
+        # the liquid rows' diagonal on a full lattice, (2 / rho_L) g_full: the wall rows are
+        # scaled to it so that the PPE is evenly scaled
+        self.scale = 2.0 * sim.lc_liq["g_full"] / sim.liq.rho
+
     def boundary(self, sim, st) -> None:
         if not sim.wet:         # no wall touches the liquid on any rank: nothing to do
             return
@@ -193,5 +198,5 @@ class LiquidWall(Model):
         if not sim.wet:
             return
         st.wall_rows = wall_rows(st.g, sim.parts.f["row"], sim.p_inf.scalar(st.t + st.dt),
-                                 sim.liq.rho, sim.parts.f["ustar"], st.dt, sim.ppe_scale,
+                                 sim.liq.rho, sim.parts.f["ustar"], st.dt, self.scale,
                                  sim.parts.f["wall_n"], sim.wall_rows)
