@@ -37,7 +37,12 @@ ROOT = Path(__file__).resolve().parent.parent
 # name -> (scene file, overrides). Everything else as shipped.
 RUNS = {
     "planar_1000": ("config/planar_rp_1000.toml", ()),
-    "planar_gravity_1000": ("config/planar_rp_gravity_1000.toml", ()),
+    # the first half period (the compression) of the two newer planar scenes, to keep make
+    # test short: 76 and 113 s on one rank of two busy ones
+    "planar_gravity_1000": ("config/planar_rp_gravity_1000.toml",
+                            ("time.t_end=35", "reference.window=[0.0, 35.0]")),
+    "planar_walls_1000": ("config/planar_rp_walls_1000.toml",
+                          ("time.t_end=35", "reference.window=[0.0, 35.0]")),
     "planar_10": ("config/planar_rp_10.toml", ()),
     # dx 0.1, not the scene's 0.05: the first period at 10:1 (13 s on one rank)
     "circular_10": ("config/circular_rp_10.toml", ("scene.dx=0.1", "time.t_end=30")),
@@ -132,6 +137,11 @@ def run_planar_1000(runs):
 @pytest.fixture(scope="module")
 def run_planar_gravity_1000(runs):
     return runs.get("planar_gravity_1000")
+
+
+@pytest.fixture(scope="module")
+def run_planar_walls_1000(runs):
+    return runs.get("planar_walls_1000")
 
 
 @pytest.fixture(scope="module")
@@ -272,9 +282,18 @@ def test_planar_1000_follows_planar_rp(run_planar_1000):
 
 def test_planar_under_gravity_follows_planar_rp_with_its_weight(run_planar_gravity_1000):
     """The planar bubble under gravity (the slab's weight 10% of P_inf, the gas stratified):
-    against planar RP with the slab's weight and the gas column's hydrostatic profile."""
-    check_against_theory(run_planar_gravity_1000, TOL_PLANAR, 70.0)
+    against planar RP with the slab's weight and the gas column's hydrostatic profile, over
+    the first half period."""
+    check_against_theory(run_planar_gravity_1000, TOL_PLANAR, 35.0)
     check_drift(run_planar_gravity_1000, TOL_DRIFT["planar"])
+
+
+def test_planar_between_walls_follows_planar_rp(run_planar_walls_1000):
+    """The planar bubble between two free-slip side walls (the liquid and the gas sliding
+    along them): the same RP as the periodic one, within the same tolerance, over the first
+    half period."""
+    check_against_theory(run_planar_walls_1000, TOL_PLANAR, 35.0)
+    check_drift(run_planar_walls_1000, TOL_DRIFT["planar"])
 
 
 def test_planar_10_follows_planar_rp(run_planar_10):

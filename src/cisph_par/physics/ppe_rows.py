@@ -87,15 +87,33 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     return indptr, cols, vals, rhs
 
 
-def liquid_number_density(g: PairGeom, w0: float, walls: bool = False) -> np.ndarray:
+def liquid_number_density(g: PairGeom, w0: float, walls=None) -> np.ndarray:
     """``sigma_a = W(0) + sum_{b liquid} W_ab`` for every owned particle (liquid neighbours only,
-    so it does not change when the gas next to the liquid compresses); with ``walls`` the wall
-    neighbours count too, so that a liquid particle pressed towards a wall reads as
-    compressed and the relaxation pushes it back."""
-    mask = g.pairs(None, LIQUID)
-    if walls:
-        mask = mask | g.pairs(None, WALL)
-    return w0 + g.sum(np.where(mask, g.w, 0.0))
+    so it does not change when the gas next to the liquid compresses).
+
+    ``walls`` (optional, ``(normal, tables, dx, sigma0)``): the walls count too, as a flat
+    half-lattice at the particle's distance ``d`` from the wall surface,
+    ``(sigma0 / V)(1 - C(d))`` (``C`` the lattice's half-space profile, ``d`` the smallest
+    normal distance to a wall particle less ``dx/2``), so that a liquid particle pressed
+    towards a wall reads as compressed and the relaxation pushes it back. Why not the wall
+    particles' own sum: it changes with the particle's offset along the wall lattice, so a
+    liquid sliding along a wall is pulled to and fro (docs/validation.md, section 16.4)."""
+    sigma = w0 + g.sum(np.where(g.pairs(None, LIQUID), g.w, 0.0))
+    if walls is None:
+        return sigma
+    normal, tables, dx, sigma0 = walls
+    if tables is None:          # the penalty boundary has no half-space tables: the plain sum
+        return sigma + g.sum(np.where(g.pairs(None, WALL), g.w, 0.0))
+    lw = np.flatnonzero(g.pairs(None, WALL) & (g.w > 0))
+    if not len(lw):
+        return sigma
+    s = np.einsum("pk,pk->p", normal[g.j[lw]], g.rij[lw])       # rij = r_a - r_w
+    d = np.full(g.n_owned, np.inf)
+    np.minimum.at(d, g.i[lw], s)
+    near = np.isfinite(d)
+    frac = 1.0 - np.interp(np.maximum(d[near] - 0.5 * dx, 0.0), tables.d, tables.C)
+    sigma[near] += frac * sigma0 / dx ** normal.shape[1]
+    return sigma
 
 
 def density_relaxation(sigma: np.ndarray, sigma0: np.ndarray, tau: float) -> np.ndarray:
@@ -124,11 +142,17 @@ class Relaxation(Model):
     def __init__(self, tau: float) -> None:
         self.tau = tau
 
+    def _walls(self, sim):
+        if not sim.liquid_wall:
+            return None
+        return (sim.parts.f["wall_n"], sim.tables, sim.dx, sim.lc_liq["sigma0"])
+
     def start(self, sim) -> None:
         n = sim.parts.n_owned
-        sim.parts.f["sigma_ref"][:n] = liquid_number_density(sim.geom(), sim.w0, sim.liquid_wall)
+        sim.parts.f["sigma_ref"][:n] = liquid_number_density(sim.geom(), sim.w0,
+                                                             self._walls(sim))
 
     def target(self, sim, st) -> np.ndarray:
         rows = sim.liq_rows
-        sigma = liquid_number_density(st.g, sim.w0, sim.liquid_wall)[rows]
+        sigma = liquid_number_density(st.g, sim.w0, self._walls(sim))[rows]
         return density_relaxation(sigma, sim.parts.f["sigma_ref"][rows], self.tau)
