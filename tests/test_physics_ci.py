@@ -129,34 +129,16 @@ def runs(request, tmp_path_factory):
     r.close()
 
 
-@pytest.fixture(scope="module")
-def run_planar_1000(runs):
-    return runs.get("planar_1000")
+def _run_fixture(name: str):
+    """``run_<name>``: the directory of the run ``name`` of :data:`RUNS` (made on demand)."""
+    @pytest.fixture(scope="module", name=f"run_{name}")
+    def run(runs):
+        return runs.get(name)
+    return run
 
 
-@pytest.fixture(scope="module")
-def run_planar_gravity_1000(runs):
-    return runs.get("planar_gravity_1000")
-
-
-@pytest.fixture(scope="module")
-def run_planar_walls_1000(runs):
-    return runs.get("planar_walls_1000")
-
-
-@pytest.fixture(scope="module")
-def run_planar_10(runs):
-    return runs.get("planar_10")
-
-
-@pytest.fixture(scope="module")
-def run_circular_10(runs):
-    return runs.get("circular_10")
-
-
-@pytest.fixture(scope="module")
-def run_ringdown_10(runs):
-    return runs.get("ringdown_10")
+for _name in RUNS:
+    globals()[f"run_{_name}"] = _run_fixture(_name)
 
 
 # ------------------------------------------------------------------------------- theory
@@ -196,19 +178,18 @@ def theory(sc: dict, t: np.ndarray):
     P_B0 = float(ref.get("P_B0", float(gas["rho"]) * float(gas["c"]) ** 2))
     p_inf = ambient(sc)
     grav = -float(sc.get("physics", {}).get("gravity", [0.0])[-1])
+    p_b = None                                  # P_B(R) when it is not P_B0 (R0/R)^d
     if ref["model"] == "rp_planar" and grav > 0:
-        H, c2 = Ri0 - R0, float(gas["c"]) ** 2
+        H, c2, d = Ri0 - R0, float(gas["c"]) ** 2, 1
         M = P_B0 * math.expm1(grav * R0 / c2) / grav
 
         def rhs(tt, y):
             top = M * grav / math.expm1(grav * y[0] / c2)
             return (y[1], (top - p_inf(tt)) / (rho * H) - grav)
-        sol = solve_ivp(rhs, (0.0, float(t[-1])), [R0, 0.0], method="DOP853", rtol=1e-11,
-                        atol=[1e-13 * R0, 1e-13 * R0], dense_output=True)
-        assert sol.success, sol.message
-        R = sol.sol(t)[0]
-        return R, M * c2 / R
-    if ref["model"] == "rp_planar":
+
+        def p_b(R):
+            return M * c2 / R
+    elif ref["model"] == "rp_planar":
         H, d = Ri0 - R0, 1
 
         def rhs(tt, y):
@@ -231,7 +212,7 @@ def theory(sc: dict, t: np.ndarray):
                     atol=[1e-13 * R0, 1e-13 * R0], dense_output=True)
     assert sol.success, sol.message
     R = sol.sol(t)[0]
-    return R, P_B0 * (R0 / R) ** d
+    return R, (P_B0 * (R0 / R) ** d if p_b is None else p_b(R))
 
 
 def rel_error(x, x_ref) -> float:

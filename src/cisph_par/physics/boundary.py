@@ -38,7 +38,7 @@ import numpy as np
 
 from .. import GAS, LIQUID
 from . import PairGeom
-from .numerics import scatter_sum, unit as _unit
+from .numerics import scatter_reduce, scatter_sum, unit as _unit
 
 
 @dataclass(frozen=True)
@@ -152,12 +152,7 @@ def surface_distance(q, n_fs: np.ndarray, dx: float) -> np.ndarray:
     s = -np.einsum("pk,pk->p", n_fs[q.i], q.rij)
     t = np.sqrt(np.maximum(np.einsum("pk,pk->p", q.rij, q.rij) - s * s, 0.0))
     above = (q.phj == LIQUID) & (s > 0.5 * dx) & (t < dx) & (q.w > 0)
-    # the pairs come sorted by row: a segmented maximum (ufunc.at is slow)
-    vals = np.where(above, s, 0.0)
-    top = np.zeros(q.n)
-    if len(vals):
-        starts = np.flatnonzero(np.r_[True, q.i[1:] != q.i[:-1]])
-        top[q.i[starts]] = np.maximum.reduceat(vals, starts)
+    top = scatter_reduce(np.maximum, q.i, np.where(above, s, 0.0), q.n, 0.0)
     return 0.5 * dx + top
 
 

@@ -24,6 +24,16 @@ def scatter_sum(i: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
                      for k in range(values.shape[1])], axis=1)
 
 
+def scatter_reduce(ufunc, i: np.ndarray, values: np.ndarray, n: int, fill: float) -> np.ndarray:
+    """``out[a] = ufunc.reduce(values[p] for the pairs p with i[p] = a)``, ``fill`` where a row
+    has none; ``i`` must be sorted (pair lists are). A segmented reduce: ``ufunc.at`` is slow."""
+    out = np.full(n, fill)
+    if len(values):
+        starts = np.flatnonzero(np.r_[True, i[1:] != i[:-1]])
+        out[i[starts]] = ufunc.reduceat(values, starts)
+    return out
+
+
 def correction_matrix(i: np.ndarray, rij: np.ndarray, vgrad: np.ndarray, n: int) -> np.ndarray:
     """The Bonet–Lok matrix ``M_a = -sum_b V_b r_ab (x) grad_a W_ab`` (n, d, d), from the pairs'
     rows ``i``, separations ``r_ab`` and weighted gradients ``V_b grad_a W_ab`` (``vgrad``; a

@@ -108,8 +108,8 @@ def liquid_number_density(g: PairGeom, w0: float, walls=None) -> np.ndarray:
     if not len(lw):
         return sigma
     s = np.einsum("pk,pk->p", normal[g.j[lw]], g.rij[lw])       # rij = r_a - r_w
-    d = np.full(g.n_owned, np.inf)
-    np.minimum.at(d, g.i[lw], s)
+    from .numerics import scatter_reduce
+    d = scatter_reduce(np.minimum, g.i[lw], s, g.n_owned, np.inf)
     near = np.isfinite(d)
     frac = 1.0 - np.interp(np.maximum(d[near] - 0.5 * dx, 0.0), tables.d, tables.C)
     sigma[near] += frac * sigma0 / dx ** normal.shape[1]

@@ -5,6 +5,7 @@ import numpy as np
 
 from .. import GAS, LIQUID, WALL
 from . import PairGeom
+from .numerics import scatter_sum
 
 
 def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
@@ -58,9 +59,12 @@ def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
         pj = np.where(lg, pi + (pj - pi) / ghost.theta, pj)
     coef = np.where(g.pairs(GAS), p[g.i] + pj, np.where(g.pairs(LIQUID), pj - p_inf, 0.0))
     vj = vol[g.j] if vol_liq is None else np.where(g.pairs(LIQUID), vol_liq[g.j], vol[g.j])
-    s = g.sum((vj * coef)[:, None] * g.gradw)
+    corrected = ghost is not None and ghost.corrected is not None and ghost.corrected.any()
+    # the plain sum only where the corrected gradient does not replace it
+    plain = ~ghost.corrected[g.i] if corrected else slice(None)
+    s = scatter_sum(g.i[plain], (vj * coef)[plain][:, None] * g.gradw[plain], n)
     out = -s / (rho[:n] * moment)[:, None]
-    if ghost is not None and ghost.corrected is not None and ghost.corrected.any():
+    if corrected:
         rows = ghost.corrected
         out[rows] = -corrected_gradient(g, p, pj, vol if vol_liq is None else vol_liq, rows,
                                         ghost, p_inf)[rows] / rho[:n][rows][:, None]

@@ -162,8 +162,7 @@ def wall_rows(g: PairGeom, row: np.ndarray, p_inf: float, rho_l: float, ustar: n
     cols[start], vals[start] = row[rows], scale
     offd = np.ones(len(cols), bool)
     offd[start] = False
-    order = np.argsort(i, kind="stable")          # pairs come sorted by i already
-    cols[offd], vals[offd] = row[j[order]], -scale * alpha[order]
+    cols[offd], vals[offd] = row[j], -scale * alpha        # pairs come sorted by row
     return indptr, cols, vals, scale * rhs_all[rows]
 
 
