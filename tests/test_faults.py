@@ -215,8 +215,9 @@ def test_sigterm_serial_checkpoints_and_resumes(tmp_path, reference):
     rc, stdout, stderr = _interrupt(out, cisph(run_args(out)),
                                     lambda p: p.send_signal(signal.SIGTERM))
     cmd = _check_stopped(rc, stdout, stderr, out)
-    assert cmd[:4] == ["python", "-m", "cisph_par", "run"] and "--restart" in cmd
-    done = run([sys.executable] + cmd[1:])          # the printed command, as it is
+    # the interpreter as it was run (not a bare "python", which may not exist or be another)
+    assert cmd[:4] == [sys.executable, "-m", "cisph_par", "run"] and "--restart" in cmd
+    done = run(cmd)                                 # the printed command, as it is
     assert done.returncode == 0 and not done.stderr, done.stderr
     assert_same_run(out, reference)
 
@@ -226,8 +227,9 @@ def test_sigterm_to_one_rank_under_mpirun(tmp_path, reference):
     out = tmp_path / "run"
     rc, stdout, stderr = _interrupt(out, cisph(run_args(out), mpi=True), _signal_one_rank)
     cmd = _check_stopped(rc, stdout, stderr, out)
-    assert cmd[:3] == ["mpirun", "-n", "2"] and cmd[3] == "python"
-    done = run(MPIRUN + [sys.executable] + cmd[4:])
+    # mpirun's own options kept (--oversubscribe is needed on this 2-core machine)
+    assert cmd[:len(MPIRUN) + 1] == MPIRUN + [sys.executable], cmd
+    done = run(cmd)                                 # the printed command, as it is
     assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
     # 2 ranks against the serial reference: the same to round-off (KE is a small difference)
     assert_same_run(out, reference, rtol=1e-10, rtol_ke=1e-8, same_ranks=False)
@@ -330,7 +332,7 @@ def rows(*a, **k):
     if calls["write"] == 6:             # the output at t = 0.25, after the checkpoint at 0.2
         calls["rows"] += 1
         if calls["rows"] == 2:          # metadata on disk: a group with 2 of its 6 datasets
-            a[0].file.flush()
+            a[1].file.flush()
             os.kill(os.getpid(), signal.SIGKILL)
 fw.FieldWriter.write, fw.write_rows = write, rows
 from cisph_par.cli import main

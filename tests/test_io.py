@@ -10,7 +10,7 @@ import pytest
 from mpi4py import MPI
 
 import cisph_par.io as cio
-from cisph_par.errors import InputError
+from cisph_par.errors import InputError, OutputFailure
 from cisph_par.io.checkpoint import _checksum
 from cisph_par.particles import Particles
 
@@ -166,11 +166,11 @@ def test_checkpoint_failure_keeps_previous(tmp_path, monkeypatch):
     def crash(*args):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(checkpoint, "write_rows", crash)  # dies with the .tmp half written
-    with pytest.raises(RuntimeError):
+    monkeypatch.setattr(checkpoint, "write_rows", crash)  # fails with the .tmp half written
+    with pytest.raises(OutputFailure, match=r"ck\.h5\.tmp: cannot write the checkpoint: disk full"):
         cio.save_checkpoint(COMM, path, particles(), {"t": 2.0})
     monkeypatch.undo()
-    assert os.path.exists(path + ".tmp")
+    assert not os.path.exists(path + ".tmp")    # removed: it may be what filled the disk
     assert cio.checkpoint_meta(path) == {"t": 1.0}
     assert cio.load_checkpoint(COMM, path)[1] == {"t": 1.0}
     with pytest.raises(InputError, match="does not exist"):

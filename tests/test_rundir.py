@@ -65,6 +65,10 @@ def _strip_run_id(ck: Path) -> None:
         meta = json.loads(f.attrs["meta"])
         meta.pop("run_id", None)
         f.attrs["meta"] = json.dumps(meta, sort_keys=True)
+    from mpi4py import MPI
+
+    from cisph_par.io.checkpoint import _seal
+    _seal(MPI.COMM_SELF, str(ck))       # as an older version would have written it, sealed
 
 
 # ------------------------------------------------------------------- 2: an existing run directory

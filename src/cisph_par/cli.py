@@ -9,6 +9,7 @@ rank aborts the whole MPI job, so no rank is left hanging in a collective call.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import traceback
 
@@ -112,6 +113,19 @@ def _dispatch(args, petsc_args: list, comm) -> int:
         from .sweep import cmd_sweep
         return cmd_sweep(cfg, args, petsc_args, comm)
     raise InputError(f"unknown command {args.command}")
+
+
+def entry(argv: list | None = None) -> None:
+    """The command's process: exits with :func:`main`'s status. A process that abandoned an
+    HDF5 file after a failed write ends at once (``os._exit``): HDF5 would hang or crash
+    closing it at exit (io/guard.py). Its one line is already printed."""
+    code = main(argv)
+    guard = sys.modules.get("cisph_par.io.guard")
+    if guard is not None and guard.poisoned():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
 
 
 def main(argv: list | None = None) -> int:

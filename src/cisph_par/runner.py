@@ -37,7 +37,8 @@ import numpy as np
 
 from .config import Config, dumps, from_dict
 from .diagnostics import measure
-from .errors import MISSED_REFERENCE, InputError
+from .io.guard import agreed, poisoned
+from .errors import MISSED_REFERENCE, InputError, OutputFailure
 from .rundir import RUN_FILES, _DirLock, _check_dir, _prepare_dir
 
 # the columns every run writes; the scene's diagnostics (``[output] diagnostics``) add theirs
@@ -78,16 +79,18 @@ class _Stop:
 class Loop:
     """State of the loop that the output and the summary need."""
 
-    def __init__(self, cfg: Config, sim, out: Path, comm, quiet: bool):
+    def __init__(self, cfg: Config, sim, out: Path, comm, quiet: bool, redo: bool = False):
         from .io import FieldWriter, SeriesWriter
         self.cfg, self.sim, self.out, self.comm, self.quiet = cfg, sim, out, comm, quiet
         append = sim.t > 0
+        # keep the row at the checkpoint's own time (it is not redone), unless the output at
+        # that time failed and the checkpoint was written to redo it (``redo``)
+        t_restart = (sim.t * (1 - 1e-12) - 1e-12 if redo else sim.t * (1 + 1e-12) + 1e-12)
         self.series = SeriesWriter(comm, str(out / "series.csv"), series_columns(cfg), append=append,
-                                   # keep the row at the checkpoint's own time: it is not redone
-                                   t_restart=sim.t * (1 + 1e-12) + 1e-12 if append else None)
+                                   t_restart=t_restart if append else None)
         names = [k for k in cfg.output.fields if k in sim.parts.f]
         self.fields = FieldWriter(comm, str(out), cfg.scene.dim, names, append=append,
-                                  t_restart=sim.t * (1 + 1e-12) + 1e-12 if append else None)
+                                  t_restart=t_restart if append else None)
         self.interval = cfg.output.interval or cfg.time.output_interval
         self.ckpt_interval = cfg.output.checkpoint_interval or max(self.interval, cfg.time.t_end / 10)
         self.next_out = self._next(sim.t, self.interval)
@@ -100,6 +103,8 @@ class Loop:
         self.liq_vol0 = None
         self.rows: list = []
         self.run_id = None                  # into every checkpoint's meta
+        self.t_ckpt = sim.t if append else None   # time of the last checkpoint on disk
+        self.pending = None                 # the row of an output not yet fully written
 
     @staticmethod
     def _next(t: float, every: float) -> float:
@@ -111,10 +116,23 @@ class Loop:
         self.its_sum += info.ksp_its
         self.its_n += 1
 
-    def output(self, dt: float) -> None:
+    def output(self, dt: float, row: dict | None = None) -> None:
+        """The series row and the fields at the current time; ``row`` given: that row (an
+        output that failed before the checkpoint it is redone from)."""
+        if row is None:
+            row = self._row(dt)
+        t0 = time.perf_counter()            # output time: series row + fields, not diagnostics
+        self.pending = row                  # until both are written
+        self.series.write_row(row)
+        self.rows.append(row)
+        self.its = []
+        self.fields.write(self.sim.t, self.sim.step_no, self.sim.parts)
+        self.pending = None
+        self.t_output += time.perf_counter() - t0
+
+    def _row(self, dt: float) -> dict:
         sim = self.sim
         d = measure(sim, names=self.cfg.output.diagnostics)
-        t0 = time.perf_counter()            # output time: series row + fields, not diagnostics
         if "liquid_volume" in d:
             if self.liq_vol0 is None:
                 self.liq_vol0 = d["liquid_volume"]
@@ -124,11 +142,7 @@ class Loop:
                "ksp_its": float(np.mean(self.its)) if self.its else 0.0,
                "wall_time": time.perf_counter() - self.t_wall0}
         row.update({k: d[k] for k in self.series.columns if k in d})
-        self.series.write_row(row)
-        self.rows.append(row)
-        self.its = []
-        self.fields.write(sim.t, sim.step_no, sim.parts)
-        self.t_output += time.perf_counter() - t0
+        return {k: v.item() if isinstance(v, np.generic) else v for k, v in row.items()}
 
     def close(self) -> None:
         self.series.close()
@@ -147,16 +161,48 @@ class Loop:
               f"{rate:6.1f} steps/s  ksp {info.ksp_its:3d}  ETA {eta:6.0f} s", flush=True)
 
 
-def _checkpoint(loop: Loop) -> None:
+def _checkpoint(loop: Loop, redo_output: bool = False) -> None:
+    """Save the state; ``redo_output``: the output at this time failed, and a restart from
+    this checkpoint writes it again (its row is in the meta)."""
     from .io import save_checkpoint
     t0 = time.perf_counter()
     sim = loop.sim
     sim.parts.drop_ghosts()
     meta = {"t": sim.t, "step": sim.step_no, "scene": loop.cfg.scene.name,
-            "scene_toml": dumps(loop.cfg.raw), "liq_vol0": loop.liq_vol0, "run_id": loop.run_id}
+            "scene_toml": dumps(loop.cfg.raw), "liq_vol0": loop.liq_vol0, "run_id": loop.run_id,
+            "redo_output": loop.pending if redo_output else None}
     save_checkpoint(loop.comm, str(loop.out / "checkpoint.h5"), sim.parts, meta)
     sim.rebuild()
+    loop.t_ckpt = sim.t
     loop.t_output += time.perf_counter() - t0
+
+
+def _save(loop: Loop) -> None:
+    """A checkpoint in the loop; a failed one names the checkpoint still on disk."""
+    try:
+        _checkpoint(loop)
+    except OutputFailure as exc:
+        note = (f"the checkpoint at t = {loop.t_ckpt:.6g} is intact" if loop.t_ckpt is not None
+                else "no checkpoint was written yet")
+        raise OutputFailure(f"{exc}; {note}") from None
+
+
+def _output(loop: Loop, dt: float, resume: str, row: dict | None = None) -> None:
+    """One output; if it cannot be written, try a checkpoint of the current state (it goes
+    to a temporary first, so the previous one survives) and say which one the run can
+    resume from."""
+    try:
+        loop.output(dt, row)
+    except OutputFailure as exc:
+        try:
+            if comm_any(loop.comm, poisoned()):    # HDF5 holds a failed file: write no more
+                raise OutputFailure("")
+            _checkpoint(loop, redo_output=True)     # the restart writes this output again
+            note = f"checkpoint written at t = {loop.sim.t:.6g}; resume with: {resume}"
+        except OutputFailure:
+            note = (f"the checkpoint at t = {loop.t_ckpt:.6g} is intact" if loop.t_ckpt is not None
+                    else "no checkpoint was written yet")
+        raise OutputFailure(f"{exc}; {note}") from None
 
 
 # What a restart may change: when and how long to run, the solver, the output, the reference.
@@ -338,15 +384,44 @@ def _print_summary(s: dict) -> None:
               f"e_P = {e['e_P_2']:.4f} (max-norm {e['e_P_max']:.4f})")
 
 
+LAUNCHERS = ("mpirun", "mpiexec", "orterun", "prterun", "mpiexec.hydra", "srun")
+
+
+def _program() -> list:
+    """How this process started cisph_par (``.venv/bin/python -m cisph_par``, as typed), or
+    this interpreter with ``-m cisph_par`` when it was called otherwise (from a script)."""
+    orig, argv = list(getattr(sys, "orig_argv", [])), sys.argv
+    n = len(argv) - 1
+    if len(orig) > n >= 0 and orig[len(orig) - n:] == argv[1:]:
+        prefix = orig[:len(orig) - n]
+        if prefix[-2:] == ["-m", "cisph_par"]:
+            return prefix
+    return [sys.executable, "-m", "cisph_par"]
+
+
+def _launcher(comm, program: list) -> list:
+    """The MPI launcher's part of the command that started this rank (its options kept,
+    e.g. ``--oversubscribe``), read from the parent process; ``mpirun -n N`` otherwise."""
+    try:
+        with open(f"/proc/{os.getppid()}/cmdline", "rb") as fh:
+            parent = [a.decode(errors="replace") for a in fh.read().split(b"\0") if a]
+    except OSError:
+        parent = []
+    if parent and os.path.basename(parent[0]) in LAUNCHERS and program[0] in parent:
+        return parent[:parent.index(program[0])]
+    return ["mpirun", "-n", str(comm.size)] if comm.size > 1 else []
+
+
 def _resume_command(cfg: Config, args, petsc_args: list, out: Path, comm) -> str:
-    cmd = ["python", "-m", "cisph_par", "run", str(cfg.source), "--out", str(out)]
+    """The command that continues this run from its checkpoint: the one that was run, with
+    ``--restart`` in place of ``--overwrite``."""
+    program = _program()
+    cmd = program + ["run", str(cfg.source), "--out", str(out)]
     for a in args.set:
         cmd += ["--set", a]
     cmd += ["--restart", str(out / "checkpoint.h5")] + (["--quiet"] if args.quiet else [])
     cmd += list(petsc_args)
-    if comm.size > 1:
-        cmd = ["mpirun", "-n", str(comm.size)] + cmd
-    return shlex.join(cmd)
+    return shlex.join(_launcher(comm, program) + cmd)
 
 
 def run(cfg: Config, args, petsc_args: list, comm) -> int:
@@ -381,7 +456,7 @@ def _run_locked(cfg: Config, args, petsc_args: list, comm, out: Path) -> int:
         if sim.settle_pending and not _settled(sim, cfg, stop, out, comm):
             args.stopped = True
             return 0
-        loop = Loop(cfg, sim, out, comm, args.quiet)
+        loop = Loop(cfg, sim, out, comm, args.quiet, redo=isinstance(meta.get("redo_output"), dict))
         loop.run_id = run_id
         return _loop(loop, sim, cfg, args, petsc_args, out, comm, stop, meta)
     finally:
@@ -434,8 +509,11 @@ def _loop(loop: Loop, sim, cfg: Config, args, petsc_args: list, out: Path, comm,
         if sim.settle_steps:
             print(f"settled the gas for {cfg.time.settle:g} time units ({sim.settle_steps} steps, "
                   f"the liquid held) before t = 0", flush=True)
-    if sim.t == 0:
-        loop.output(0.0)
+    resume = _resume_command(cfg, args, petsc_args, out, comm)
+    if isinstance(meta.get("redo_output"), dict):
+        _output(loop, 0.0, resume, row=meta["redo_output"])
+    elif sim.t == 0:
+        _output(loop, 0.0, resume)
     t_end = cfg.time.t_end
     info = None
     while sim.t < t_end * (1 - 1e-12):
@@ -443,29 +521,30 @@ def _loop(loop: Loop, sim, cfg: Config, args, petsc_args: list, out: Path, comm,
         info = sim.step()
         loop.step_done(info)
         if sim.t >= loop.next_out * (1 - 1e-12) or sim.t >= t_end * (1 - 1e-12):
-            loop.output(info.dt)
+            _output(loop, info.dt, resume)
             loop.next_out = Loop._next(sim.t, loop.interval)
         if sim.t >= loop.next_ckpt * (1 - 1e-12):
-            _checkpoint(loop)
+            _save(loop)
             loop.next_ckpt = Loop._next(sim.t, loop.ckpt_interval)
         loop.progress(info)
         if comm.allreduce(stop.flag, op=_lor()):
-            _checkpoint(loop)
+            _save(loop)
             loop.close()
             args.stopped = True     # exit 0 as the contract says; a caller (sweep) can tell
             if comm.rank == 0:
                 print(f"stopped by signal at t = {sim.t:.6g} (step {sim.step_no}); checkpoint "
-                      f"written. Resume with: "
-                      f"{_resume_command(cfg, args, petsc_args, out, comm)}", flush=True)
+                      f"written. Resume with: {resume}", flush=True)
             return 0
-    _checkpoint(loop)
+    _save(loop)
     loop.close()
     summary = _summary(loop, args)
+    with agreed(comm, str(out / "summary.json"), "write the summary"):
+        if comm.rank == 0:
+            tmp = out / "summary.json.tmp"
+            tmp.write_text(json.dumps(_strict(summary), indent=2, default=_json_default,
+                                      allow_nan=False))
+            os.replace(tmp, out / "summary.json")
     if comm.rank == 0:
-        tmp = out / "summary.json.tmp"
-        tmp.write_text(json.dumps(_strict(summary), indent=2, default=_json_default,
-                                  allow_nan=False))
-        os.replace(tmp, out / "summary.json")
         if not args.quiet:
             _print_summary(summary)
         if summary.get("missed_tolerance"):
@@ -476,6 +555,11 @@ def _loop(loop: Loop, sim, cfg: Config, args, petsc_args: list, out: Path, comm,
 def _lor():
     from mpi4py import MPI
     return MPI.LOR
+
+
+def comm_any(comm, flag: bool) -> bool:
+    """True on every rank if ``flag`` is true on any (collective)."""
+    return bool(comm.allreduce(bool(flag), op=_lor()))
 
 
 def _strict(v):

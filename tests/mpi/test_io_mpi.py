@@ -237,9 +237,8 @@ def test_bad_checkpoint_raises_input_error_everywhere(shared_dir, how):
         msg = str(exc)
     msgs = COMM.allgather(msg)
     all_agree(msg is not None and path in msg and "\n" not in msg, f"{how}: {msgs}")
-    if how == "flipped":  # checkpoint_meta reads no data, so only the load can tell
-        all_agree("checksum" in msg, msg)
-        return
+    if how == "flipped":  # one bit of data: the whole-file digest shows it before HDF5 reads
+        all_agree("digest" in msg, msg)
     with pytest.raises(InputError, match=re.escape(path)):
         cio.checkpoint_meta(path)
 

@@ -28,6 +28,7 @@ import h5py  # noqa: E402
 from h5py import h5fd, h5p, h5s  # noqa: E402
 
 from ..errors import InputError  # noqa: E402
+from .guard import agree, agreed, check_space, collective_file, first_line  # noqa: E402,F401 (re-exported)
 
 if TYPE_CHECKING:
     from ..particles import Particles
@@ -48,18 +49,19 @@ def require_mpi_h5py() -> None:
             "or set H5PY_ALWAYS_USE_MPI=1")
 
 
-def open_mpio(path: str, mode: str, comm) -> h5py.File:
-    """Open ``path`` collectively on ``comm`` with the mpio driver."""
+def open_mpio(path: str, mode: str, comm, **kw) -> h5py.File:
+    """Open ``path`` collectively on ``comm`` with the mpio driver (``kw``: h5py.File's)."""
     require_mpi_h5py()
-    return h5py.File(path, mode, driver="mpio", comm=comm)
+    return h5py.File(path, mode, driver="mpio", comm=comm, **kw)
 
 
-def write_rows(dset: h5py.Dataset, arr: np.ndarray, offset: int) -> None:
+def write_rows(comm, dset: h5py.Dataset, arr: np.ndarray, offset: int) -> None:
     """Collectively write this rank's rows ``arr`` at global row ``offset`` of ``dset``.
 
-    Every rank of the file's communicator must call this, also with zero rows: h5py's own
-    ``dset[a:b] = ...`` returns early on an empty selection, which would leave the other ranks
-    waiting in the collective write for ever, so the dataspaces are built here by hand.
+    Every rank of the file's communicator ``comm`` must call this, also with zero rows: h5py's
+    own ``dset[a:b] = ...`` returns early on an empty selection, which would leave the other
+    ranks waiting in the collective write for ever, so the dataspaces are built here by hand.
+    A write that fails on any rank raises OutputFailure on every rank (:func:`guard.agree`).
     """
     if dset.shape[0] == 0:  # no storage allocated; every rank knows, so all skip together
         return
@@ -75,6 +77,17 @@ def write_rows(dset: h5py.Dataset, arr: np.ndarray, offset: int) -> None:
         mspace.select_none()
     dxpl = h5p.create(h5p.DATASET_XFER)
     dxpl.set_dxpl_mpio(h5fd.MPIO_COLLECTIVE)
+    err = None
+    try:
+        _write_slab(dset, mspace, fspace, arr, dxpl)
+    except Exception as exc:  # the collective call returned on every rank: agree on it now
+        err = f"{dset.file.filename}: cannot write {dset.name}: {first_line(exc)}"
+    agree(comm, err)
+
+
+def _write_slab(dset: h5py.Dataset, mspace, fspace, arr: np.ndarray, dxpl) -> None:
+    """The collective HDF5 write itself (a function of its own so the fault-injection tests
+    can make it fail on one rank)."""
     dset.id.write(mspace, fspace, arr, dxpl=dxpl)
 
 
@@ -90,12 +103,6 @@ def layout(comm, n_local: int, signature) -> tuple[int, int, int]:
         raise ValueError(f"field names/dtypes/shapes differ between ranks: {gathered[0][1]} "
                          f"vs {next(s for _, s in gathered if s != gathered[0][1])}")
     return sum(counts[:comm.rank]), sum(counts), counts[comm.rank]
-
-
-def first_line(exc: BaseException) -> str:
-    """A one-line description of ``exc`` for an error message."""
-    text = str(exc).strip().splitlines()
-    return text[0] if text else type(exc).__name__
 
 
 # ---------------------------------------------------------------------------------------------
@@ -216,14 +223,15 @@ class FieldWriter:
         self._outputs: list[_Output] = []
         resume = self._prepare(out_dir, append)
         if resume:
-            with open_mpio(self.h5_path, "a", comm) as f:
+            with collective_file(comm, self.h5_path, "a", "continue the fields file",
+                                 open_mpio) as f:
                 self._outputs, broken = _scan(f)
                 for name in broken:  # same file, same list on every rank: deleted collectively
                     del f[name]
                 if t_restart is not None:
                     self._drop_from(f, float(comm.bcast(t_restart)))
         else:
-            with open_mpio(self.h5_path, "w", comm):
+            with collective_file(comm, self.h5_path, "w", "start the fields file", open_mpio):
                 pass
         self._write_xdmf()
 
@@ -292,7 +300,10 @@ class FieldWriter:
         sig = [(k, a.dtype.str, a.shape[1:]) for k, a in cols.items()]
         off, n_glob, n_loc = layout(self.comm, parts.n_owned, sig)
         group = f"step_{step:06d}"
-        with open_mpio(self.h5_path, "a", self.comm) as f:
+        check_space(self.comm, self.h5_path, f"write the output at t = {t:.6g}",
+                    sum(n_glob * a.dtype.itemsize * int(np.prod(a.shape[1:])) for a in cols.values()))
+        with collective_file(self.comm, self.h5_path, "a", f"write the output at t = {t:.6g}",
+                             open_mpio) as f:
             self._drop_from(f, t, group)
             self._ensure_polyvertex(f, n_glob, off, n_loc)
             grp = f.create_group(group)
@@ -300,34 +311,27 @@ class FieldWriter:
                               "fields": json.dumps(self.names)})
             for name, arr in cols.items():
                 dset = grp.create_dataset(name, shape=(n_glob,) + arr.shape[1:], dtype=arr.dtype)
-                write_rows(dset, arr, off)
+                write_rows(self.comm, dset, arr, off)
             f.flush()
         self._outputs.append(_Output(group, t, step, n_glob, sig))
         self._write_xdmf()
 
-    @staticmethod
-    def _ensure_polyvertex(f: h5py.File, n_glob: int, off: int, n_loc: int) -> None:
+    def _ensure_polyvertex(self, f: h5py.File, n_glob: int, off: int, n_loc: int) -> None:
         """The connectivity 0..n-1 of an n-point Polyvertex grid, shared by all outputs of n."""
         name = f"polyvertex_{n_glob}"
         if name in f:
             return
         dset = f.create_dataset(name, shape=(n_glob, 1), dtype=np.int64)
-        write_rows(dset, np.arange(off, off + n_loc, dtype=np.int64)[:, None], off)
+        write_rows(self.comm, dset, np.arange(off, off + n_loc, dtype=np.int64)[:, None], off)
 
     def _write_xdmf(self) -> None:
         """Rank 0 replaces the XDMF index atomically, so a reader never sees half a file."""
-        err = None
-        if self.comm.rank == 0:
-            tmp = self.xdmf_path + ".tmp"
-            try:
+        with agreed(self.comm, self.xdmf_path, "write the index"):
+            if self.comm.rank == 0:
+                tmp = self.xdmf_path + ".tmp"
                 with open(tmp, "w") as fh:
                     fh.write(xdmf_text(self._outputs))
                 os.replace(tmp, self.xdmf_path)
-            except OSError as exc:
-                err = f"{self.xdmf_path}: {first_line(exc)}"
-        err = self.comm.bcast(err)
-        if err:
-            raise InputError(err)
 
     @property
     def times(self) -> list[float]:

@@ -16,7 +16,7 @@ import os
 from typing import IO
 
 from ..errors import InputError
-from .fields import first_line
+from .guard import agreed, first_line
 
 
 def _fmt(value) -> str:
@@ -98,20 +98,22 @@ class SeriesWriter:
         self._writer = csv.writer(self._fh, lineterminator="\n")
 
     def write_row(self, row: dict) -> None:
-        """Append one row (missing columns empty) and flush it."""
+        """Append one row (missing columns empty) and flush it. Collective: a failed write on
+        rank 0 raises OutputFailure on every rank."""
         unknown = set(row) - set(self.columns)
         if unknown:
             raise KeyError(f"series {self.path}: unknown column(s) {sorted(unknown)}")
-        if self._fh is None:
-            return
-        self._writer.writerow([_fmt(row.get(c)) for c in self.columns])
-        self._fh.flush()
+        with agreed(self.comm, self.path, f"write the row at t = {row.get('t')}"):
+            if self._fh is not None:
+                self._writer.writerow([_fmt(row.get(c)) for c in self.columns])
+                self._fh.flush()
 
     def close(self) -> None:
-        """Close the file (rank 0); further rows are ignored."""
+        """Close the file (rank 0); further rows are ignored. Not collective: a failed close
+        (the last row's flush) is reported on rank 0 only, after the run has ended."""
         if self._fh is not None:
-            self._fh.close()
-            self._fh = None
+            fh, self._fh = self._fh, None
+            fh.close()
 
     def __enter__(self) -> "SeriesWriter":
         return self
