@@ -11,6 +11,7 @@ disk is a small tmpfs, where the system allows mounting one.
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -19,6 +20,7 @@ import pytest
 from mpi4py import MPI
 
 import cisph_par.io as cio
+from cisph_par.errors import InputError
 from test_faults import (ENV, MPIRUN, ROOT, SCENE, T_END, assert_same_run, needs_mpirun,  # noqa: F401
                          reference, run, run_args, series, wrapped)
 
@@ -211,3 +213,73 @@ def test_a_full_disk_ends_the_job_with_one_line(small_disk, check_space):
                     r"failed|No space left on device)", lines[0]), lines[0]
     if (out / "checkpoint.h5").exists():
         assert cio.checkpoint_meta(str(out / "checkpoint.h5"))["t"] > 0
+
+
+# --------------------------------------------------------------- corrupted checkpoints (item 4)
+CHECK_ALL = """
+import sys, time, json
+from mpi4py import MPI
+import cisph_par.io as cio
+from cisph_par.errors import InputError
+for path in sys.argv[1:]:
+    t0 = time.monotonic()
+    try:
+        cio.checkpoint_meta(path)
+        cio.load_checkpoint(MPI.COMM_SELF, path)
+        verdict = "ACCEPTED"
+    except InputError as exc:
+        verdict = "refused: " + str(exc)
+    print(json.dumps([path, verdict, time.monotonic() - t0]), flush=True)
+"""
+
+
+def _corrupt(good: bytes, rng, k: int) -> bytes:
+    """16 random bytes at a random place: in the first 4 KB for even k (where HDF5 keeps the
+    superblock and the root group), anywhere for odd k; every tenth is cut short instead."""
+    if k % 10 == 9:
+        return good[: int(rng.integers(1, len(good)))]
+    hi = 4096 if k % 2 == 0 else len(good) - 16
+    at = int(rng.integers(0, hi))
+    bad = bytearray(good)
+    bad[at:at + 16] = rng.bytes(16)
+    return bytes(bad) if bytes(bad) != good else _corrupt(good, rng, k)
+
+
+def test_fifty_corrupted_checkpoints_are_refused_before_hdf5_reads_them(tmp_path, reference):
+    import numpy as np
+    good = (reference / "checkpoint.h5").read_bytes()
+    rng = np.random.default_rng(19)
+    paths = []
+    for k in range(50):
+        path = tmp_path / f"bad{k:02d}.h5"
+        path.write_bytes(_corrupt(good, rng, k))
+        paths.append(str(path))
+    p = run([sys.executable, "-c", CHECK_ALL, *paths], timeout=300)
+    import json
+    got = [json.loads(ln) for ln in p.stdout.splitlines()]
+    assert p.returncode == 0 and len(got) == 50, (p.returncode, p.stderr[-2000:], got[-1:])
+    for path, verdict, took in got:
+        assert verdict.startswith(f"refused: {path}: not a valid checkpoint: "), verdict
+        assert took < 10
+    # and through the command line: exit 2, one line, nothing else
+    out = tmp_path / "run"
+    shutil.copytree(reference, out)
+    for path in paths[:2]:
+        shutil.copy(path, out / "checkpoint.h5")
+        t0 = time.monotonic()
+        q = run([sys.executable, "-m", "cisph_par",
+                 *run_args(out, "--restart", str(out / "checkpoint.h5"), t_end=0.8)])
+        assert q.returncode == 2 and time.monotonic() - t0 < 10, q.stderr
+        assert _one_line(q.stderr).startswith("cisph_par: error: ")
+
+
+def test_edited_checkpoint_metadata_is_refused(tmp_path, reference):
+    """Changing the time in the metadata text (same length, so HDF5 would read it happily) is
+    caught by the digest; it used to continue from a relabelled state."""
+    good = (reference / "checkpoint.h5").read_bytes()
+    at = good.find(b'"t": 0.6')
+    assert at > 0
+    path = tmp_path / "edited.h5"
+    path.write_bytes(good[:at] + b'"t": 0.3' + good[at + 8:])
+    with pytest.raises(InputError, match="do not match its digest"):
+        cio.checkpoint_meta(str(path))

@@ -14,6 +14,7 @@ import sys
 import traceback
 
 from .errors import CisphError, InputError
+from .petsc_options import _is_number
 
 def split_petsc_args(argv: list) -> tuple:
     """Separate PETSc options (single dash + letter) from ours; keep their values with them."""
@@ -24,7 +25,9 @@ def split_petsc_args(argv: list) -> tuple:
         if a.startswith("-") and not a.startswith("--") and len(a) > 2 and a[1].isalpha():
             petsc.append(a)
             nxt = argv[k + 1] if k + 1 < len(argv) else None
-            if nxt is not None and not nxt.startswith("-") and not nxt.endswith(".toml"):
+            # a value, negative numbers included (-ppe_pc_gamg_threshold -1)
+            if nxt is not None and (not nxt.startswith("-") or _is_number(nxt)) \
+                    and not nxt.endswith(".toml"):
                 petsc.append(nxt)
                 k += 1
         elif a.startswith("-") and len(a) > 1 and (a[1].isdigit() or a[1] == "."):

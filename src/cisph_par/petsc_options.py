@@ -117,3 +117,42 @@ def clear_defaults(prefix: Optional[str] = None) -> None:
             if opts.hasName(name) and opts.getString(name, "") == _OURS[name]:
                 opts.delValue(name)
             del _OURS[name]
+
+
+def unused_options() -> list[str]:
+    """The options the user gave that no PETSc object has read (``-name value``), as
+    ``-options_left`` would list them at exit, without its whole option table.
+
+    petsc4py 3.18 has no binding for ``PetscOptionsLeftGet``, so it is called through ctypes
+    in the PETSc library petsc4py loaded; [] if that library cannot be found."""
+    import ctypes
+
+    from petsc4py import PETSc
+    lib = _petsc_library()
+    if lib is None:
+        return []
+    import numpy as np
+    n = ctypes.c_int(0) if np.dtype(PETSc.IntType).itemsize == 4 else ctypes.c_int64(0)
+    names, values = ctypes.POINTER(ctypes.c_char_p)(), ctypes.POINTER(ctypes.c_char_p)()
+    if lib.PetscOptionsLeftGet(None, ctypes.byref(n), ctypes.byref(names), ctypes.byref(values)):
+        return []
+    left = []
+    for k in range(n.value):
+        name = names[k].decode()
+        if name in _OURS:          # a scene default for a solver part this run does not use
+            continue
+        value = values[k].decode() if values[k] is not None else ""
+        left.append(f"-{name} {value}".strip())
+    lib.PetscOptionsLeftRestore(None, ctypes.byref(n), ctypes.byref(names), ctypes.byref(values))
+    return left
+
+
+def _petsc_library():
+    """The PETSc shared library mapped into this process (the one petsc4py uses), or None."""
+    import ctypes
+    try:
+        with open("/proc/self/maps") as fh:
+            paths = sorted({ln.split()[-1] for ln in fh if "/libpetsc" in ln and ".so" in ln})
+    except OSError:
+        return None
+    return ctypes.CDLL(paths[0]) if paths else None

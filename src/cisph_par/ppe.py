@@ -16,7 +16,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from cisph_par.errors import InputError, UnstableRun
-from cisph_par.petsc_options import init_petsc, set_default
+from cisph_par.petsc_options import init_petsc, set_default, user_gave
 
 PREFIX = "ppe_"
 
@@ -116,8 +116,10 @@ class PPESolver:
             ksp.destroy()
             raise InputError(f"bad PETSc option for the PPE solver (prefix -{PREFIX}): "
                              f"{petsc_error_message(exc)}") from None
-        # The caller passes the last pressure: a good guess saves most iterations.
-        ksp.setInitialGuessNonzero(True)
+        _check_max_it(PETSc, ksp)
+        # The caller passes the last pressure: a good guess saves most iterations (a direct
+        # solve, preonly, takes none)
+        ksp.setInitialGuessNonzero(ksp.getType() != "preonly")
         ksp.getPC().setReusePreconditioner(self.reusing_preconditioner)
         return ksp
 
@@ -266,7 +268,26 @@ class PPESolver:
                 f"PPE solver diverged at step {step}: {reason_name(self.PETSc, reason)} after "
                 f"{its} iterations (residual {self.last_residual:.3e}, rhs norm "
                 f"{self._b.norm():.3e}, {self.ksp_type}/{self.pc_type})")
+        if reason == self.PETSc.KSP.ConvergedReason.CONVERGED_ITS:
+            self._check_unchecked(step, its)
         return self._x.getArray(readonly=True).copy(), its
+
+    def _check_unchecked(self, step: int, its: int) -> None:
+        """A solve that stopped at its iteration count without testing convergence
+        (``preonly``, or ``-ppe_ksp_norm_type none``): test the true residual here, against
+        the solver's own tolerances, so an unconverged solve is never passed silently."""
+        r = self._b.duplicate()
+        self.mat.mult(self._x, r)
+        r.aypx(-1.0, self._b)                       # r = b - A x
+        rnorm, bnorm = r.norm(), self._b.norm()
+        r.destroy()
+        rtol, atol, _, _ = self.ksp.getTolerances()
+        self.last_residual = float(rnorm)
+        if not rnorm <= max(rtol * bnorm, atol):
+            raise UnstableRun(
+                f"PPE solver did not converge at step {step}: it stopped after {its} "
+                f"iterations without a convergence test ({self.ksp_type}, norm type none?) and "
+                f"its true residual {rnorm:.3e} exceeds rtol {rtol:g} x rhs norm {bnorm:.3e}")
 
     def close(self) -> None:
         """Destroy the PETSc objects (collective); the solver is unusable afterwards."""
@@ -280,6 +301,20 @@ class PPESolver:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+def _check_max_it(PETSc: Any, ksp: Any) -> None:
+    """InputError if the user's ``-ppe_ksp_max_it`` does not fit PETSc's integers: PETSc
+    wraps a value of 2^31 or more (4294967297 became 1 iteration, then "diverged")."""
+    text = PETSc.Options().getString(f"{PREFIX}ksp_max_it", "")
+    if not user_gave(f"{PREFIX}ksp_max_it") or not text.strip().lstrip("+-").isdigit():
+        return                      # ours (checked in the config), or PETSc's parser judged it
+    top = int(np.iinfo(PETSc.IntType).max)
+    if abs(int(text)) > top:
+        read = ksp.getTolerances()[3]
+        ksp.destroy()
+        raise InputError(f"-{PREFIX}ksp_max_it {text}: more than this PETSc's integers hold "
+                         f"({top}); PETSc would read it as {read}")
 
 
 def _checked_csr(PETSc: Any, indptr: np.ndarray, cols: np.ndarray, vals: np.ndarray,

@@ -520,6 +520,8 @@ def _loop(loop: Loop, sim, cfg: Config, args, petsc_args: list, out: Path, comm,
         sim.t_stop = min(loop.next_out, t_end)
         info = sim.step()
         loop.step_done(info)
+        if loop.nsteps == 1 and comm.rank == 0:
+            _warn_unused_options()
         if sim.t >= loop.next_out * (1 - 1e-12) or sim.t >= t_end * (1 - 1e-12):
             _output(loop, info.dt, resume)
             loop.next_out = Loop._next(sim.t, loop.interval)
@@ -550,6 +552,17 @@ def _loop(loop: Loop, sim, cfg: Config, args, petsc_args: list, out: Path, comm,
         if summary.get("missed_tolerance"):
             print(f"cisph_par: {summary['missed_tolerance']}", file=sys.stderr, flush=True)
     return MISSED_REFERENCE if summary.get("missed_tolerance") else 0
+
+
+def _warn_unused_options() -> None:
+    """After the first step every solver has read its options: name those none read (a
+    misspelt ``-ppe_ksp_rtoll`` is otherwise silently ignored for the whole run)."""
+    from .petsc_options import unused_options
+    left = unused_options()
+    if left:
+        print(f"cisph_par: warning: PETSc option(s) not used by any solver: {', '.join(left)} "
+              "(misspelt, or for a solver part this run does not use)", file=sys.stderr,
+              flush=True)
 
 
 def _lor():
