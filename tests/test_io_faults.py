@@ -283,3 +283,28 @@ def test_edited_checkpoint_metadata_is_refused(tmp_path, reference):
     path.write_bytes(good[:at] + b'"t": 0.3' + good[at + 8:])
     with pytest.raises(InputError, match="do not match its digest"):
         cio.checkpoint_meta(str(path))
+
+
+# ------------------------------------------------------- a damaged fields file at a restart (item 9)
+def test_restart_with_damaged_fields_metadata_never_crashes(tmp_path, reference):
+    """16 random bytes in the fields file's first 4 KB (its superblock, root group and heap):
+    HDF5 segfaulted reading some of them in the restart. Now a serial child process opens the
+    file first; the run continues it, or sets it aside and starts a new one, exit 0 always."""
+    import numpy as np
+
+    from cisph_par.cli import main
+    rng = np.random.default_rng(23)
+    good = (reference / "fields.h5").read_bytes()
+    aside = 0
+    for k in range(8):
+        out = tmp_path / f"run{k}"
+        shutil.copytree(reference, out)
+        bad = bytearray(good)
+        at = int(rng.integers(0, 4096))
+        bad[at:at + 16] = rng.bytes(16)
+        (out / "fields.h5").write_bytes(bytes(bad))
+        ck = str(out / "checkpoint.h5")
+        assert main(run_args(out, "--restart", ck, t_end=0.7)) == 0, k
+        aside += (out / "fields.h5.damaged").exists()
+        assert (out / "fields.xdmf").read_text().count("<Time ") >= 2
+    assert aside >= 1           # the draw includes damage HDF5 cannot read past

@@ -3,6 +3,7 @@ cannot be restarted, a path outside ``runs/``, silently dropped output, a silent
 a PETSc integer wrap, or a misleading exit 3. Each is refused with one line (exit 2) or written
 back correctly."""
 import copy
+import re
 import tomllib
 from pathlib import Path
 
@@ -222,3 +223,41 @@ def test_polygon_with_a_nan_vertex_is_refused(tmp_path):
            "ambient": {"p0": 0.0}, "time": {"t_end": 1.0}}
     with pytest.raises(InputError, match="not a finite number"):
         config.from_dict(raw, base=tmp_path)
+
+
+@pytest.mark.parametrize("name,text,why", [
+    ("notes.obj", "hello world\n", "no 2D points in it"),
+    ("empty.obj", "", "no 2D points in it"),
+    ("bad.vtk", "garbage\x00\x01", "Illegal VTK header"),       # meshio called sys.exit(1)
+])
+def test_a_polygon_file_that_is_not_a_mesh_is_one_line(tmp_path, capsys, name, text, why):
+    (tmp_path / name).write_text(text)
+    raw = {"scene": {"name": "p", "dim": 2, "dx": 0.02},
+           "domain": {"lower": [0, 0], "upper": [1, 1]},
+           "region": [{"phase": "liquid", "shape": {"type": "polygon", "file": name}}],
+           "phase": {"liquid": {"model": "incompressible", "rho": 1.0}},
+           "ambient": {"p0": 0.0}, "time": {"t_end": 1.0}}
+    with pytest.raises(InputError, match=f"{name}: cannot read mesh \\({why}\\)"):
+        config.from_dict(raw, base=tmp_path)
+    cap = capsys.readouterr()
+    assert not cap.out and not cap.err              # meshio's own print is not let through
+
+
+def test_a_spacing_the_machine_cannot_hold_is_refused_before_anything(tmp_path, capsys,
+                                                                     monkeypatch):
+    """Under the particle cap, but more memory than the host has: one line, exit 2, no run
+    directory (it used to build until the kernel killed it)."""
+    import cisph_par.resources as res
+    monkeypatch.setattr(res, "_available_bytes", lambda: 2e9)      # a 2 GB machine
+    out = tmp_path / "r"
+    rc = main(["run", str(ROOT / "config" / "planar_rp_10.toml"), "--out", str(out),
+               "--set", "scene.dx=0.002"])                         # 2.5e5 x 4 ~ 1e6 particles
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert re.search(r"scene\.dx: 0\.002 makes about 1\.\d+e\+06 particles, which need about "
+                     r"\S+ GB of memory; the job's host has 2 GB available", err[0]), err[0]
+    assert not out.exists()
+    from mpi4py import MPI
+    cfg = config.load(str(ROOT / "config" / "planar_rp_10.toml"), ("scene.dx=0.002",))
+    monkeypatch.setattr(res, "_available_bytes", lambda: 16e9)     # it fits a 16 GB one
+    res.check_memory(cfg, MPI.COMM_SELF)

@@ -39,6 +39,7 @@ from .config import Config, dumps, from_dict
 from .diagnostics import measure
 from .io.guard import agreed, poisoned
 from .errors import MISSED_REFERENCE, InputError, OutputFailure
+from .resources import check_memory
 from .rundir import RUN_FILES, _DirLock, _check_dir, _prepare_dir
 
 # the columns every run writes; the scene's diagnostics (``[output] diagnostics``) add theirs
@@ -430,6 +431,7 @@ def run(cfg: Config, args, petsc_args: list, comm) -> int:
     if args.restart and getattr(args, "overwrite", False):
         raise InputError("--overwrite and --restart exclude each other: a restart continues "
                          "the run in --out")
+    check_memory(cfg, comm)
     if args.restart:    # the checkpoint is checked in full before anything in ``out`` changes
         _restart_meta(cfg, args.restart, comm)
     lock = _DirLock(out, comm)

@@ -77,12 +77,23 @@ def lattice_constants(kernel, h: float, dx: float, dim: int, kind: str) -> dict:
 
 def polygon_vertices(path: str) -> np.ndarray:
     """Vertices (k, 2) of a closed polygon read with meshio: ordered line cells or points."""
+    import contextlib
+    import io
+
     import meshio
+    said = io.StringIO()
     try:
-        mesh = meshio.read(path)
-    except Exception as exc:  # meshio raises many types; the user needs the file and the reason
-        raise InputError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from None
-    pts = np.asarray(mesh.points)[:, :2]
+        with contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):
+            mesh = meshio.read(path)
+    except (Exception, SystemExit) as exc:  # meshio raises many types, and for some files
+        # prints a line and calls sys.exit(1): the user needs the file and the reason
+        why = (f"{type(exc).__name__}: {exc}" if not isinstance(exc, SystemExit)
+               else (said.getvalue().strip().splitlines() or ["not a mesh meshio reads"])[0])
+        raise InputError(f"{path}: cannot read mesh ({why})") from None
+    pts = np.asarray(mesh.points, dtype=float)
+    if pts.ndim != 2 or pts.shape[0] == 0 or pts.shape[1] < 2:
+        raise InputError(f"{path}: cannot read mesh (no 2D points in it)")
+    pts = pts[:, :2]
     lines = [c.data for c in mesh.cells if c.type == "line"]
     if lines:
         edges = np.concatenate(lines)

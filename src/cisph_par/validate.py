@@ -19,7 +19,7 @@ from typing import Any, Callable, Mapping, Optional
 import numpy as np
 
 from . import analysis, rp
-from .errors import MISSED_REFERENCE, InputError
+from .errors import MISSED_REFERENCE, InputError, OutputFailure
 
 CSV_COLUMNS = ("t", "R", "P_B", "P_inf", "dRdt")
 
@@ -232,6 +232,22 @@ def cmd_validate(run_dir: str | os.PathLike) -> int:
     res["peaks_run"] = analysis.dft_peaks(*spec["run"], n=3) if spec else []
     res["peaks_ref"] = analysis.dft_peaks(*spec["ref"], n=3) if spec else []
     _print_table(cfg.scene.name, res)
+    try:
+        written = _write_validation(d, cfg, problem, res, ref, series, spec)
+    except OSError as exc:     # a read-only or full disk: the table above is the result
+        raise OutputFailure(f"{d}: cannot write the validation files: "
+                            f"{exc.strerror or exc}") from None
+    print("wrote " + ", ".join(str(p) for p in written))
+    verdict = tolerance_verdict(res, cfg.reference, float(series["t"][-1]))
+    if verdict:
+        print(f"cisph_par: {verdict}", file=sys.stderr, flush=True)
+        return MISSED_REFERENCE
+    return 0
+
+
+def _write_validation(d: Path, cfg: Any, problem: Any, res: dict, ref: Any, series: Any,
+                      spec: Optional[dict]) -> list:
+    """``validation.json``, ``fig2.png`` and (with spectra) ``fig3.png`` in ``d``."""
     text = json.dumps(_jsonable(res), indent=2) + "\n"
     _atomic(d / "validation.json", lambda tmp: Path(tmp).write_text(text))
     analysis.plot_fig2(str(d / "fig2.png"), ref.t, ref.R, ref.P_B, series["t"], series["R"],
@@ -243,9 +259,4 @@ def cmd_validate(run_dir: str | os.PathLike) -> int:
                            f_forcing=res["f_F"], f_natural=res["f_N"], extra=extra,
                            title=f"{cfg.scene.name}: DFT of $P_B$")
         written.append(d / "fig3.png")
-    print("wrote " + ", ".join(str(p) for p in written))
-    verdict = tolerance_verdict(res, cfg.reference, float(series["t"][-1]))
-    if verdict:
-        print(f"cisph_par: {verdict}", file=sys.stderr, flush=True)
-        return MISSED_REFERENCE
-    return 0
+    return written

@@ -17,7 +17,6 @@ import json
 import os
 import sys
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
@@ -28,6 +27,7 @@ import h5py  # noqa: E402
 from h5py import h5fd, h5p, h5s  # noqa: E402
 
 from ..errors import InputError  # noqa: E402
+from ..h5scan import Output as _Output, probe, scan as _scan  # noqa: E402
 from .guard import agree, agreed, check_space, collective_file, first_line  # noqa: E402,F401 (re-exported)
 
 if TYPE_CHECKING:
@@ -109,17 +109,6 @@ def layout(comm, n_local: int, signature) -> tuple[int, int, int]:
 # XDMF index
 
 
-@dataclass
-class _Output:
-    """What the XDMF index needs to know about one stored output time."""
-
-    group: str
-    t: float
-    step: int
-    n: int
-    fields: list  # [(name, numpy dtype str, trailing shape tuple)]
-
-
 def _xdmf_type(dtype: np.dtype) -> tuple[str, str]:
     """XDMF (DataType, Precision) of a numpy dtype (meshio reads Int/UInt/Float)."""
     dtype = np.dtype(dtype)
@@ -163,28 +152,6 @@ def xdmf_text(outputs: Sequence[_Output], h5_name: str = H5_NAME) -> str:
             _data_item(att, ref, dtype, (out.n,) + tuple(trailing))
     ET.indent(root)
     return '<?xml version="1.0" ?>\n' + ET.tostring(root, encoding="unicode") + "\n"
-
-
-def _scan(f: h5py.File) -> tuple[list[_Output], list[str]]:
-    """The outputs stored in an existing fields file (for a restart), and the names of groups
-    that a crash left incomplete (attributes or datasets missing, wrong row counts)."""
-    outs, broken = [], []
-    for name, grp in f.items():
-        if not isinstance(grp, h5py.Group):
-            continue
-        try:
-            t, step, n = float(grp.attrs["t"]), int(grp.attrs["step"]), int(grp.attrs["n"])
-            fields = []
-            for k in json.loads(grp.attrs["fields"]):
-                dset = grp[k]
-                if not isinstance(dset, h5py.Dataset) or dset.shape[0] != n:
-                    raise ValueError(f"{name}/{k}: not a dataset of {n} rows")
-                fields.append((k, dset.dtype.str, tuple(dset.shape[1:])))
-        except Exception:  # KeyError, ValueError, a damaged object: the output is not usable
-            broken.append(name)
-            continue
-        outs.append(_Output(name, t, step, n, fields))
-    return sorted(outs, key=lambda o: o.t), broken
 
 
 def _set_aside(path: str) -> str:
@@ -252,13 +219,14 @@ class FieldWriter:
         return resume
 
     def _check_existing(self) -> tuple[bool, str | None]:
-        """Rank 0: (True, None) if the file can be continued; an unreadable one is set aside."""
-        try:
-            with h5py.File(self.h5_path, "r") as f:
-                _scan(f)
+        """Rank 0: (True, None) if the file can be continued; a damaged one is set aside.
+
+        The file is first opened, scanned and rid of torn outputs by a separate serial process
+        (:func:`cisph_par.h5scan.probe`): HDF5 can crash on damaged metadata, and only that
+        process then dies."""
+        reason = probe(self.h5_path)
+        if reason is None:
             return True, None
-        except Exception as exc:  # HDF5 cannot open it: a crash during an output damaged it
-            reason = first_line(exc)
         try:
             aside = _set_aside(self.h5_path)
         except OSError as exc:
