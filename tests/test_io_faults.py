@@ -308,3 +308,18 @@ def test_restart_with_damaged_fields_metadata_never_crashes(tmp_path, reference)
         aside += (out / "fields.h5.damaged").exists()
         assert (out / "fields.xdmf").read_text().count("<Time ") >= 2
     assert aside >= 1           # the draw includes damage HDF5 cannot read past
+
+
+def test_validate_into_a_directory_it_cannot_write_is_one_line(tmp_path, reference, capsys):
+    """The table is printed; the files cannot be written (here validation.json is a directory,
+    as good as a read-only disk, even for root): exit 5, one line, no traceback."""
+    from cisph_par.cli import main
+    out = tmp_path / "run"
+    shutil.copytree(reference, out)
+    (out / "validation.json").mkdir()
+    (out / "validation.json" / "keep").write_text("")
+    assert main(["validate", str(out)]) == 5
+    cap = capsys.readouterr()
+    assert "e_2" in cap.out
+    assert cap.err.strip() == (f"cisph_par: error: {out}: cannot write the validation files: "
+                               "Is a directory"), cap.err
