@@ -55,7 +55,10 @@ def init_petsc(argv_petsc: Sequence[str] = (), comm: Any = None) -> ModuleType:
     # Loading the extension does not start PETSc; importing petsc4py.PETSc would.
     already = petsc4py.lib.ImportPETSc(None).Sys.isInitialized()
     if not already:
-        prog = sys.argv[0] if sys.argv and sys.argv[0] else "cisph_par"
+        # the program name only: ``python -c`` leaves "-c" there, which PETSc would take
+        # for an option
+        prog = sys.argv[0] if sys.argv and sys.argv[0] and not sys.argv[0].startswith("-") \
+            else "cisph_par"
         petsc4py.init([prog] + argv, comm=comm)
         _STATE["init_args"] = list(argv)
     from petsc4py import PETSc
