@@ -65,6 +65,59 @@ def errors(t_run: Sequence[float], X_run: Sequence[float], t_ref: Sequence[float
     return out
 
 
+def _vertex(t: np.ndarray, x: np.ndarray, k: int) -> tuple[float, float]:
+    """The vertex of the parabola through samples ``k-1, k, k+1`` (any spacing): the extremum
+    between samples to third order in the spacing; the sample itself if the three are not
+    curved."""
+    (t0, t1, t2), (x0, x1, x2) = t[k - 1:k + 2], x[k - 1:k + 2]
+    d01, d12 = (x1 - x0) / (t1 - t0), (x2 - x1) / (t2 - t1)
+    c = (d12 - d01) / (t2 - t0)             # x = x1 + b (s - t1) + c (s - t1)^2 + ...
+    if not c > 0.0:
+        return float(t1), float(x1)
+    b = d01 + c * (t1 - t0)
+    ts = float(np.clip(t1 - b / (2.0 * c), t0, t2))
+    return ts, float(x1 + b * (ts - t1) + c * (ts - t1) ** 2)
+
+
+def first_minimum(t: Sequence[float], x: Sequence[float], rise: float = 0.1) -> tuple[float, float]:
+    """The first minimum of the series ``x(t)``: ``(t_min, x_min)``, the vertex of the parabola
+    through the lowest sample and its two neighbours (:func:`_vertex`).
+
+    A sample counts as the minimum when it is below its neighbours and ``x`` then climbs by at
+    least ``rise`` times its excursion ``x(0) - x_min`` before it falls below it again: a wiggle
+    of the sampled run on the way down (a gas ringing, a noisy row) is not the collapse's
+    turning point, and a run that stops at its minimum has not shown one. Returns
+    ``(nan, nan)`` when there is none (no collapse, or not yet, or a non-finite sample first)."""
+    t, x = np.asarray(t, dtype=float), np.asarray(x, dtype=float)
+    bad = np.flatnonzero(~np.isfinite(x))
+    n = int(bad[0]) if bad.size else x.size
+    for k in range(1, n - 1):
+        if not (x[k] < x[k - 1] and x[k] <= x[k + 1]):
+            continue
+        below = np.flatnonzero(x[k + 1:n] < x[k])
+        j = k + 1 + int(below[0]) if below.size else n
+        if np.max(x[k:j]) - x[k] >= rise * (x[0] - x[k]) and x[0] > x[k]:
+            return _vertex(t, x, k)
+    return math.nan, math.nan
+
+
+def first_minimum_errors(t_run: Sequence[float], R_run: Sequence[float], t_ref: Sequence[float],
+                         R_ref: Sequence[float]) -> dict[str, float]:
+    """The first minimum radius and its time, run against reference (:func:`first_minimum`
+    on each): ``R_min``, ``t_min`` of both, and the relative errors
+    ``e_Rmin = R_min_run / R_min_ref - 1``, ``e_tmin = t_min_run / t_min_ref - 1`` and
+    ``e_Rmin_exc = (R_min_run - R_min_ref) / (R_ref(0) - R_min_ref)``, the radius error
+    relative to the reference's excursion, as ``e_R`` is. Why both: a collapse is judged by
+    how deep and how soon it turns (issue 16's criterion), which an error over a window
+    mixes with the phase of the later rebounds. NaN where the run shows no minimum."""
+    tr, xr = first_minimum(t_run, R_run)
+    tf, xf = first_minimum(t_ref, R_ref)
+    exc = float(np.asarray(R_ref, dtype=float)[0]) - xf
+    return {"R_min_run": xr, "t_min_run": tr, "R_min_ref": xf, "t_min_ref": tf,
+            "e_Rmin": xr / xf - 1.0, "e_tmin": tr / tf - 1.0,
+            "e_Rmin_exc": (xr - xf) / exc if exc > 0.0 else math.nan}
+
+
 def crossing_frequency(t: Sequence[float], x: Sequence[float]) -> tuple[float, int]:
     """Frequency from the upward zero crossings of ``x`` (linearly interpolated: the signal is
     nearly straight at a crossing), and the number of whole periods it spans. Upward only: the

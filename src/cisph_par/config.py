@@ -119,6 +119,9 @@ class Ambient:
     p0: float
     amplitude: float = 0.0
     period: float = math.inf
+    form: str = "sine"                  # or "step": p0 up to t_step, then p1 (physics/ambient.py)
+    p1: Optional[float] = None
+    t_step: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -408,12 +411,34 @@ def _window(v: Any, name: str) -> tuple:
     return w
 
 
-def _optional_sections(raw: dict, dim: int, preset: dict) -> dict:
-    amb = _section(raw, "ambient", Ambient, {
-        "p0": (_float, ..., None), "amplitude": (_float, 0.0, None),
-        "period": (_float_or_inf, math.inf, _positive)}, required=True)
+AMBIENT_FORMS = ("sine", "step")
+_FORM_KEYS = {"sine": ("amplitude", "period"), "step": ("p1", "t_step")}
+
+
+def _ambient(raw: dict) -> Ambient:
+    """``[ambient]``: ``form = "sine"`` (the default; ``p0``, ``amplitude``, ``period``) or
+    ``"step"`` (``p0``, ``p1``, ``t_step``). A key of the other form is refused, not ignored;
+    a step's levels are pressures (``>= 0``) and its time ``>= 0`` (the gas settles at ``p0``
+    before ``t = 0``)."""
+    data = raw.get("ambient")
+    form = data.get("form", "sine") if isinstance(data, dict) else None
+    other = {"sine": "step", "step": "sine"}.get(form) if isinstance(form, str) else None
+    wrong = [k for k in _FORM_KEYS[other] if k in data] if other else []
+    if wrong:
+        raise InputError(f"ambient.{wrong[0]}: a key of ambient.form = '{other}', not of '{form}'")
+    kind = {"form": (_str, "sine", _one_of(AMBIENT_FORMS))}
+    if form == "step":
+        return _section(raw, "ambient", Ambient, {**kind, "p0": (_float, ..., _nonneg),
+                        "p1": (_float, ..., _nonneg), "t_step": (_float, 0.0, _nonneg)}, required=True)
+    amb = _section(raw, "ambient", Ambient, {**kind, "p0": (_float, ..., None), "amplitude": (
+        _float, 0.0, None), "period": (_float_or_inf, math.inf, _positive)}, required=True)
     if amb.amplitude != 0.0 and not math.isfinite(amb.period):
         raise InputError("ambient.period: required when ambient.amplitude is not 0")
+    return amb
+
+
+def _optional_sections(raw: dict, dim: int, preset: dict) -> dict:
+    amb = _ambient(raw)
     time = _section(raw, "time", TimeSec, {
         "t_end": (_float, ..., _positive), "cfl": (_float, 0.25, _positive),
         "output_interval": (_float, 1.0, _positive), "dt_max": (_float_or_inf, math.inf, _positive),

@@ -155,22 +155,28 @@ class Simulation:
         self.settling, steps, t = True, 0, 0.0
         tau = duration / 8.0
         mark = 0.1 * duration
-        while t < duration:
-            if law.calibrate:     # the gas pressure held uniform while it settles
-                law.calibrate_mass(self, sweeps=2, tol=0.0)
-            info = self.step()
-            t += info.dt
-            self.t = 0.0
-            n = parts.n_owned
-            gas = parts.phase[:n] == GAS
-            parts.v[:n][gas] *= math.exp(-info.dt / tau)
-            self.halo.update(parts, ["v"])      # the ghosts' copies too (viscosity reads them)
-            steps += 1
-            if stop is not None and self._any(bool(stop())):
-                raise SettleStopped(t, duration)
-            if self.progress is not None and t >= mark:
-                self.progress(t, duration, steps)
-                mark += 0.1 * duration
+        # The ambient held at P_inf(0) while the clock stands at 0: a step reads P_inf(t + dt),
+        # which for [ambient] form = "step" at t_step = 0 is already the new level.
+        self.p_inf, forcing = self.p_inf.constant_at(0.0), self.p_inf
+        try:
+            while t < duration:
+                if law.calibrate:     # the gas pressure held uniform while it settles
+                    law.calibrate_mass(self, sweeps=2, tol=0.0)
+                info = self.step()
+                t += info.dt
+                self.t = 0.0
+                n = parts.n_owned
+                gas = parts.phase[:n] == GAS
+                parts.v[:n][gas] *= math.exp(-info.dt / tau)
+                self.halo.update(parts, ["v"])      # the ghosts' copies too (viscosity reads them)
+                steps += 1
+                if stop is not None and self._any(bool(stop())):
+                    raise SettleStopped(t, duration)
+                if self.progress is not None and t >= mark:
+                    self.progress(t, duration, steps)
+                    mark += 0.1 * duration
+        finally:
+            self.p_inf = forcing
         self.settling = False
         parts.v[:] = 0.0
         self.step_no = 0

@@ -28,7 +28,7 @@ DOP853 with tight tolerances, the independent check used by the tests.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Optional
 
 import numpy as np
@@ -150,10 +150,14 @@ def gas_column_pressure(problem: RPProblem, R: float, y: Any) -> Any:
     return gas_top_pressure(problem, R) * np.exp(problem.a * (R - np.asarray(y, dtype=float)))
 
 
-def _acceleration(problem: RPProblem) -> Callable[[float, float, float], float]:
-    """``R''(t, R, R')`` for the problem's model, as a scalar closure (the RK4 hot path)."""
+def _acceleration(problem: RPProblem, pinf: Optional[Callable[[float], float]] = None
+                  ) -> Callable[[float, float, float], float]:
+    """``R''(t, R, R')`` for the problem's model, as a scalar closure (the RK4 hot path).
+    ``pinf`` (default the problem's ``P_inf``) is the forcing it reads: one smooth piece of it
+    (:meth:`AmbientPressure.segments`), or a constant level."""
     m, R0 = problem.model, problem.R0
-    pb0, rho, S, nu, pinf = problem.P_B0, problem.rho_L, problem.S, problem.nu_L, problem.p_inf.scalar
+    pb0, rho, S, nu = problem.P_B0, problem.rho_L, problem.S, problem.nu_L
+    pinf = problem.p_inf.scalar if pinf is None else pinf
     if m == "rp_planar":
         H = problem.R_inf0 - R0  # slab thickness, constant (eq. 16)
         # Under gravity rho_L H R'' = P_top(R) - P_inf - w, w = rho_L H g the slab's weight.
@@ -198,26 +202,124 @@ def _acceleration(problem: RPProblem) -> Callable[[float, float, float], float]:
 
 
 def _default_dt(problem: RPProblem) -> float:
-    """A step resolving both the natural and the forcing period by 2000 steps, so that the
-    reference's own error is negligible against any run's (docs/validation.md, "How the numbers
-    were measured")."""
+    """A step resolving by 2000 steps the natural period about ``R0``, the forcing period, and
+    for a step of the ambient the local period at the collapse's (or expansion's) turning
+    radius (:func:`step_period`), so that the reference's own error is negligible against any
+    run's (docs/validation.md, "How the numbers were measured"). Why the turning radius: a
+    step to ``2 p0`` takes the bubble far from ``R0``, where the stiffer gas oscillates
+    faster than the linear period about ``R0`` says."""
     periods = [1.0 / natural_frequency(problem, damped=False)]
     if problem.p_inf.frequency is not None:
         periods.append(problem.p_inf.period)
+    if problem.p_inf.is_step:
+        T = step_period(problem)
+        if T is not None:
+            periods.append(T)
     return min(periods) / 2000.0
 
 
+def _static(problem: RPProblem, p: float) -> Callable[[float], float]:
+    """``R''`` at rest, ``R -> R''(R, 0)``, under the constant ambient ``p``."""
+    acc = _acceleration(problem, lambda t: p)
+    return lambda R: acc(0.0, R, 0.0)
+
+
+def _bracket(f: Callable[[float], float], r: float, sign: float) -> Optional[float]:
+    """A radius from ``r`` on, moving by factors of 2 in the direction ``sign`` (+1 outward),
+    where ``f`` has changed sign against ``f(r)``; None within 60 doublings (or a non-finite
+    value: an outward search on a planar slab never turns)."""
+    f0 = f(r)
+    for _ in range(60):
+        r = r * 2.0 ** sign
+        v = f(r)
+        if not math.isfinite(v):
+            return None
+        if (v > 0.0) != (f0 > 0.0):
+            return r
+    return None
+
+
+def equilibrium_radius(problem: RPProblem, p: float) -> Optional[float]:
+    """The bubble's radius at rest under the constant ambient ``p``: the root of
+    ``R''(R, R' = 0) = 0`` (``P_B(R) = p + (d-1) S/R``, ``P_B0 (R0/R)^d`` isothermal; planar
+    under gravity ``P_top(R) = p + rho_L H g``), bracketed from ``R0`` by factors of 2 and
+    solved by Brent's method; None if there is none (surface tension beating the gas)."""
+    from scipy.optimize import brentq
+
+    f = _static(problem, p)
+    if f(problem.R0) == 0.0:
+        return problem.R0
+    other = _bracket(f, problem.R0, 1.0 if f(problem.R0) > 0.0 else -1.0)
+    if other is None:
+        return None
+    return brentq(f, min(problem.R0, other), max(problem.R0, other), xtol=1e-14 * problem.R0)
+
+
+def turning_radius(problem: RPProblem, p: float) -> Optional[float]:
+    """Where the bubble started at ``(r_start, dRdt0)`` first comes to rest under the constant
+    ambient ``p``, the liquid inviscid: ``E(R, 0) = E(r_start, dRdt0)`` (:func:`energy` at the
+    level ``p``) beyond the equilibrium :func:`equilibrium_radius`, where the potential ``E(R, 0)``
+    has its minimum. Viscosity only shortens the excursion, so this is its bound. None under
+    gravity (no energy there) or without an equilibrium."""
+    from scipy.optimize import brentq
+
+    if problem.g != 0.0:
+        return None
+    Re = equilibrium_radius(problem, p)
+    if Re is None or Re == problem.r_start:
+        return Re
+    level = replace(problem, p_inf=AmbientPressure(p), nu_L=0.0)
+    e0 = float(energy(level, problem.r_start, problem.dRdt0))
+
+    def f(R: float) -> float:
+        return float(energy(level, R, 0.0)) - e0
+
+    other = _bracket(f, Re, 1.0 if Re > problem.r_start else -1.0)
+    if other is None:
+        return None
+    return brentq(f, min(Re, other), max(Re, other), xtol=1e-14 * problem.R0)
+
+
+def step_period(problem: RPProblem) -> Optional[float]:
+    """For a step of the ambient: the local period ``2 pi / sqrt(-dR''/dR)`` at rest at the
+    turning radius under the new level (:func:`turning_radius`), the shortest time scale of the
+    excursion (the gas is stiffest there on a collapse; on an expansion it is at ``R0``, the
+    natural period's), the derivative by central differences. None if it cannot be found."""
+    p1 = problem.p_inf.levels[-1]
+    R = turning_radius(problem, p1)
+    if R is None:
+        R = equilibrium_radius(problem, p1)
+    if R is None:
+        return None
+    f, d = _static(problem, p1), 1e-6 * R
+    w2 = -(f(R + d) - f(R - d)) / (2.0 * d)
+    return 2.0 * math.pi / math.sqrt(w2) if w2 > 0.0 else None
+
+
 def _rk4(problem: RPProblem, t_end: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Classical RK4 on ``y = (R, R')`` with ``n = ceil(t_end/dt)`` equal steps ending at t_end."""
-    n = max(1, int(math.ceil(t_end / dt - 1e-9)))
-    h = t_end / n
-    acc = _acceleration(problem)
+    """Classical RK4 on ``y = (R, R')`` over each smooth piece ``[a, b]`` of the forcing
+    (:meth:`AmbientPressure.segments`), ``n = ceil((b - a)/dt)`` equal steps ending on ``b``:
+    a step of the ambient falls on a grid point, never inside an RK4 step, so the fourth
+    order holds across it."""
+    ts, Rs, Vs = [np.zeros(1)], [np.array([problem.r_start])], [np.array([float(problem.dRdt0)])]
+    for a, b, pinf in problem.p_inf.segments(t_end):
+        t, R, V = _rk4_piece(_acceleration(problem, pinf), a, b, Rs[-1][-1], Vs[-1][-1], dt)
+        ts.append(t[1:])
+        Rs.append(R[1:])
+        Vs.append(V[1:])
+    return np.concatenate(ts), np.concatenate(Rs), np.concatenate(Vs)
+
+
+def _rk4_piece(acc: Callable[[float, float, float], float], t0: float, t1: float, r: float,
+               v: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """RK4 from ``(t0, r, v)`` to ``t1`` in equal steps of at most ``dt``."""
+    n = max(1, int(math.ceil((t1 - t0) / dt - 1e-9)))
+    h = (t1 - t0) / n
     R = np.empty(n + 1)
     V = np.empty(n + 1)
-    r, v = problem.r_start, float(problem.dRdt0)
     R[0], V[0] = r, v
     for i in range(n):
-        t = i * h
+        t = t0 + i * h
         k1r, k1v = v, acc(t, r, v)
         k2r, k2v = v + 0.5 * h * k1v, acc(t + 0.5 * h, r + 0.5 * h * k1r, v + 0.5 * h * k1v)
         k3r, k3v = v + 0.5 * h * k2v, acc(t + 0.5 * h, r + 0.5 * h * k2r, v + 0.5 * h * k2v)
@@ -227,23 +329,47 @@ def _rk4(problem: RPProblem, t_end: float, dt: float) -> tuple[np.ndarray, np.nd
         if not (r > 0.0 and math.isfinite(v)):
             raise ValueError(f"RP solution collapsed (R = {r:g}) at t = {t + h:g}")
         R[i + 1], V[i + 1] = r, v
-    return np.linspace(0.0, t_end, n + 1), R, V
+    return np.linspace(t0, t1, n + 1), R, V
+
+
+def _grid(problem: RPProblem, t_end: float, dt: float) -> np.ndarray:
+    """The sample times of :func:`_rk4`: each piece of the forcing in equal steps."""
+    ts = [np.zeros(1)]
+    for a, b, _ in problem.p_inf.segments(t_end):
+        n = max(1, int(math.ceil((b - a) / dt - 1e-9)))
+        ts.append(np.linspace(a, b, n + 1)[1:])
+    return np.concatenate(ts)
 
 
 def _adaptive(problem: RPProblem, t_end: float, t_eval: np.ndarray) -> tuple[np.ndarray, np.ndarray, Any]:
-    """DOP853 with rtol 1e-12 and absolute tolerances scaled by R0 and R0*omega."""
+    """DOP853 with rtol 1e-12 and absolute tolerances scaled by R0 and R0*omega, over each
+    smooth piece of the forcing in turn (a step restarts the integrator, never inside a step
+    of it); the dense output of the piece holding ``t``."""
     from scipy.integrate import solve_ivp
 
-    acc = _acceleration(problem)
     omega = 2.0 * math.pi * natural_frequency(problem, damped=False)
     atol = [1e-14 * problem.R0, 1e-14 * problem.R0 * omega]
-    sol = solve_ivp(lambda t, y: (y[1], acc(t, y[0], y[1])), (0.0, t_end),
-                    [problem.r_start, float(problem.dRdt0)], method="DOP853",
-                    rtol=1e-12, atol=atol, dense_output=True)
-    if not sol.success:
-        raise ValueError(f"adaptive RP integration failed: {sol.message}")
-    y = sol.sol(t_eval)
-    return y[0], y[1], sol.sol
+    y0, pieces = [problem.r_start, float(problem.dRdt0)], []
+    for a, b, pinf in problem.p_inf.segments(t_end):
+        acc = _acceleration(problem, pinf)
+        sol = solve_ivp(lambda t, y: (y[1], acc(t, y[0], y[1])), (a, b), y0, method="DOP853",
+                        rtol=1e-12, atol=atol, dense_output=True)
+        if not sol.success:
+            raise ValueError(f"adaptive RP integration failed: {sol.message}")
+        pieces.append((b, sol.sol))
+        y0 = list(sol.y[:, -1])
+    ends = np.array([b for b, _ in pieces])
+
+    def dense(t: Any) -> np.ndarray:
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        k = np.minimum(np.searchsorted(ends, tt), len(pieces) - 1)
+        out = np.empty((2, tt.size))
+        for i in np.unique(k):
+            out[:, k == i] = pieces[i][1](tt[k == i])
+        return out[:, 0] if np.ndim(t) == 0 else out
+
+    y = dense(t_eval)
+    return y[0], y[1], dense
 
 
 def solve(problem: RPProblem, t_end: float, dt: Optional[float] = None, method: str = "rk4") -> RPSolution:
@@ -251,7 +377,8 @@ def solve(problem: RPProblem, t_end: float, dt: Optional[float] = None, method: 
 
     ``method="rk4"``: classical fourth-order Runge–Kutta (as in the paper, sec. 3.1) at the step
     ``dt`` (adjusted down so that the last step lands on ``t_end``). ``method="adaptive"``: DOP853,
-    rtol 1e-12, sampled from its dense output on the same grid.
+    rtol 1e-12, sampled from its dense output on the same grid. A step of the ambient cuts
+    ``[0, t_end]`` in two, each piece integrated on its own grid (the step time a sample).
     """
     if not t_end > 0.0:
         raise ValueError(f"t_end must be positive (got {t_end})")
@@ -260,8 +387,7 @@ def solve(problem: RPProblem, t_end: float, dt: Optional[float] = None, method: 
         t, R, V = _rk4(problem, t_end, dt)
         dense = None
     elif method == "adaptive":
-        n = max(1, int(math.ceil(t_end / dt - 1e-9)))
-        t = np.linspace(0.0, t_end, n + 1)
+        t = _grid(problem, t_end, dt)
         R, V, dense = _adaptive(problem, t_end, t)
     else:
         raise ValueError(f"unknown method {method!r} (rk4 or adaptive)")
@@ -347,7 +473,9 @@ def energy(problem: RPProblem, R: Any, dRdt: Any) -> Any:
       + 4 pi S (R^2 - R0^2)``; the shell replaces ``R^3`` in the kinetic term by
       ``R^4 (1/R - 1/R_inf)``, ``R_inf^3 = R_inf0^3 - R0^3 + R^3``.
 
-    Not under gravity (``problem.g != 0`` is refused: nothing uses it there).
+    Not under gravity (``problem.g != 0`` is refused: nothing uses it there). ``p0`` is
+    ``problem.p_inf.p0``: for a step of the ambient, the energy conserved after it is that of
+    the problem at the new level, ``replace(problem, p_inf=AmbientPressure(p1))``.
     """
     if problem.g != 0.0:
         raise ValueError("energy: not derived under gravity (problem.g != 0)")

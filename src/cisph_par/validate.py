@@ -104,6 +104,8 @@ def _compare(series: Mapping[str, np.ndarray], problem: rp.RPProblem,
                            "covered": [eR["t0"], eR["t1"]], "n": eR["n"],
                            "e_R_2": eR["e_2"], "e_R_max": eR["e_max"],
                            "e_P_2": eP["e_2"], "e_P_max": eP["e_max"]}
+    if problem.p_inf.is_step:       # a collapse is judged by how deep and how soon it turns
+        out["first_minimum"] = analysis.first_minimum_errors(t, series["R"], ref.t, ref.R)
     out.update(_frequencies(problem, gas))
     return out, ref
 
