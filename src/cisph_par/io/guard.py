@@ -91,13 +91,15 @@ def agree(comm, err: Optional[str]) -> None:
     mine = np.array([comm.rank if err else comm.size], dtype=np.int64)
     first = np.empty(1, dtype=np.int64)
     req = comm.Iallreduce(mine, first, op=MPI.MIN)
-    deadline = time.monotonic() + AGREE_TIMEOUT if err else None
-    pause = 1e-5
-    while not req.Test():
-        if deadline is not None and time.monotonic() > deadline:
-            _abort(comm, err)
-        time.sleep(pause)
-        pause = min(2 * pause, 1e-3)
+    if err:     # only a failing rank may find the others gone: it polls, with a deadline
+        deadline, pause = time.monotonic() + AGREE_TIMEOUT, 1e-5
+        while not req.Test():
+            if time.monotonic() > deadline:
+                _abort(comm, err)
+            time.sleep(pause)
+            pause = min(2 * pause, 1e-3)
+    else:
+        req.Wait()
     r = int(first[0])
     if r < comm.size:
         msg = comm.bcast(err if comm.rank == r else None, root=r)
