@@ -81,12 +81,13 @@ assert TOL_DRIFT["circular"] > sampling_bound(2 * np.pi * 2.0, np.pi * (1.5 ** 2
 class _Runs:
     """Starts the runs it is asked for, all at once; ``get(name)`` waits for one."""
 
-    def __init__(self, base: Path, names):
+    def __init__(self, base: Path, names, runs: dict | None = None, timeout: float = TIMEOUT):
         self.base, self.procs, self.t0 = base, {}, {}
+        self.runs, self.timeout = runs if runs is not None else RUNS, timeout
         env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), OPENBLAS_NUM_THREADS="1",
                    OMP_NUM_THREADS="1")
         for name in names:
-            scene, sets = RUNS[name]
+            scene, sets = self.runs[name]
             out = base / name
             cmd = [sys.executable, "-m", "cisph_par", "run", scene, "--out", str(out), "--quiet"]
             for s in sets:
@@ -99,11 +100,11 @@ class _Runs:
     def get(self, name: str) -> Path:
         proc, log = self.procs[name]
         try:
-            rc = proc.wait(timeout=max(1.0, TIMEOUT - (time.monotonic() - self.t0[name])))
+            rc = proc.wait(timeout=max(1.0, self.timeout - (time.monotonic() - self.t0[name])))
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
-            pytest.fail(f"{name}: no result within {TIMEOUT} s")
+            pytest.fail(f"{name}: no result within {self.timeout} s")
         log.close()
         text = (self.base / f"{name}.log").read_text()
         assert rc == 0, f"{name} exited {rc}:\n{text[-3000:]}"
