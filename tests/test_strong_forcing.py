@@ -20,7 +20,7 @@ against it. The code's ``summary.json`` errors (its own ``cisph_par.rp``, from t
 ``scene.toml``) must agree with the test's.
 
 The two runs start together when the first test asks for one (on 2 cores they overlap: ~28 s
-each, the file ~28 s).
+each, the file 28-38 s).
 """
 import json
 import math
