@@ -56,7 +56,7 @@ def slab(dset, *a):
         raise OSError(28, "No space left on device")
 fw._write_slab = slab
 from cisph_par.cli import entry
-entry(sys.argv[5:])
+sys.exit(entry(sys.argv[5:]))
 """
 
 
@@ -73,6 +73,15 @@ def _inject(out, where: str, rank: int, when: str, k: int, mpi: bool = True):
     return p, _injected(p, time.time())
 
 
+def _failed_job(out, where: str, k: int) -> str:
+    """Rank 1 of 2 fails its k-th write of ``where`` after the collective call: exit 5 within
+    10 s of the fault; the one line on stderr."""
+    p, took = _inject(out, where, 1, "after", k)
+    assert p.returncode == 5, p.stderr
+    assert took < 10
+    return _one_line(p.stderr)
+
+
 def _one_line(stderr: str) -> str:
     lines = [ln for ln in stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, stderr
@@ -85,10 +94,7 @@ def test_field_write_failing_on_one_rank_ends_the_job_and_resumes(tmp_path, refe
     """HDF5 holds a failed file: nothing more is written, the job ends; the restart from the
     checkpoint before continues the fields file (its torn output dropped) to the same run."""
     out = tmp_path / "run"
-    p, took = _inject(out, "fields.h5", 1, "after", 6)     # the output at t = 0.25
-    assert p.returncode == 5, p.stderr
-    assert took < 10
-    line = _one_line(p.stderr)
+    line = _failed_job(out, "fields.h5", 6)     # the output at t = 0.25
     assert re.match(rf"cisph_par: error: rank 1: {re.escape(str(out))}/fields\.h5: cannot write "
                     r"/step_\d+/\w+: No space left on device; the checkpoint at t = 0\.2 is "
                     r"intact$", line), line
@@ -112,7 +118,7 @@ def write_row(self, row):
     return real(self, row)
 sw.SeriesWriter.write_row = write_row
 from cisph_par.cli import entry
-entry(sys.argv[1:])
+sys.exit(entry(sys.argv[1:]))
 """
 
 
@@ -138,10 +144,7 @@ def test_series_write_failing_checkpoints_and_the_printed_command_resumes(tmp_pa
 @needs_mpirun
 def test_checkpoint_write_failing_on_one_rank_keeps_the_previous_one(tmp_path, reference):
     out = tmp_path / "run"
-    p, took = _inject(out, "checkpoint", 1, "after", 2)    # the checkpoint at t = 0.4
-    assert p.returncode == 5, p.stderr
-    assert took < 10
-    line = _one_line(p.stderr)
+    line = _failed_job(out, "checkpoint", 2)    # the checkpoint at t = 0.4
     assert re.match(rf"cisph_par: error: rank 1: {re.escape(str(out))}/checkpoint\.h5\.tmp: "
                     r"cannot write /fields/\w+: No space left on device; the checkpoint at "
                     r"t = 0\.2 is intact$", line), line
@@ -201,7 +204,7 @@ def test_a_full_disk_ends_the_job_with_one_line(small_disk, check_space):
     code = ("import sys\nimport cisph_par.io.guard as g, cisph_par.io.fields as fw, "
             "cisph_par.io.checkpoint as ck\n"
             + ("" if check_space else "fw.check_space = ck.check_space = lambda *a: None\n")
-            + "from cisph_par.cli import entry\nentry(sys.argv[1:])\n")
+            + "from cisph_par.cli import entry\nsys.exit(entry(sys.argv[1:]))\n")
     t0 = time.time()
     p = run(wrapped(code, *run_args(out, t_end=5.0), mpi=True), timeout=120)
     assert p.returncode == 5, p.stderr

@@ -118,17 +118,18 @@ def _dispatch(args, petsc_args: list, comm) -> int:
     raise InputError(f"unknown command {args.command}")
 
 
-def entry(argv: list | None = None) -> None:
-    """The command's process: exits with :func:`main`'s status. A process that abandoned an
-    HDF5 file after a failed write ends at once (``os._exit``): HDF5 would hang or crash
-    closing it at exit (io/guard.py). Its one line is already printed."""
+def entry(argv: list | None = None) -> int:
+    """The command's process: :func:`main`'s status, for ``sys.exit`` in ``__main__``. A
+    process that abandoned an HDF5 file after a failed write ends here at once
+    (``os._exit``): HDF5 would hang or crash closing it at exit (io/guard.py). Its one line
+    is already printed."""
     code = main(argv)
     guard = sys.modules.get("cisph_par.io.guard")
     if guard is not None and guard.poisoned():
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)
-    sys.exit(code)
+    return code
 
 
 def main(argv: list | None = None) -> int:
