@@ -67,6 +67,8 @@ class Shape:
     r_inner: Optional[float] = None
     r_outer: Optional[float] = None
     file: Optional[str] = None
+    mode: int = 0           # circle/annulus: r -> r (1 + amplitude cos(mode theta)) / norm
+    amplitude: float = 0.0  # (scene.radial_scale; 0: round)
 
 
 @dataclass(frozen=True)
@@ -238,6 +240,12 @@ def _shape(data: Any, path: str, dim: int, base: Path) -> Shape:
             vals[key] = str(p)
         else:
             vals[key] = t.take(key, _float, check=_positive)
+    if kind in ("circle", "annulus"):       # an optional mode-n perturbation, |eps| <= 0.5
+        vals["mode"] = t.take("mode", _int, 0, lambda v: None if v >= 2 else "must be >= 2")
+        vals["amplitude"] = t.take("amplitude", _float, 0.0,
+                                   lambda v: None if abs(v) <= 0.5 else "must lie in [-0.5, 0.5]")
+        if vals["amplitude"] != 0.0 and vals["mode"] == 0:
+            raise InputError(f"{path}.mode: required with an amplitude (r = R (1 + eps cos n theta))")
     t.done()
     if kind == "box" and any(lo >= up for lo, up in zip(vals["lower"], vals["upper"])):
         raise InputError(f"{path}: lower must be below upper in every direction")
@@ -255,6 +263,7 @@ def shape_bounds(s: Shape, dim: int) -> tuple:
         v = polygon_vertices(s.file)
         return tuple(v.min(axis=0)), tuple(v.max(axis=0))
     r = s.radius if s.radius is not None else s.r_outer
+    r *= (1.0 + abs(s.amplitude)) / math.sqrt(1.0 + 0.5 * s.amplitude ** 2)  # radial_scale's max
     return tuple(c - r for c in s.center), tuple(c + r for c in s.center)
 
 
@@ -525,7 +534,7 @@ def _shift_coeff(v):
     return None if 0.0 <= v < 0.7 else "must be in [0, 0.7): a shifting call is unstable above 0.73"
 
 
-DIAGNOSTIC_NAMES = ("bubble", "conservation", "front")     # diagnostics.DIAGNOSTICS
+DIAGNOSTIC_NAMES = ("bubble", "conservation", "front", "rising", "drop")     # diagnostics.DIAGNOSTICS
 # particle fields [output] fields may name: those every run has (particles.Particles), and
 # those of the models that the fields file can hold (a model's field absent from a run is
 # not written)

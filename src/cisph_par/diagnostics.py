@@ -1,5 +1,6 @@
 """Diagnostics of a running scene: bubble radius and pressure, energy, the liquid's area, two
-interface-quality measures (mixing and roughness) and the surge front of a dam break.
+interface-quality measures (mixing and roughness), the surge front of a dam break, and the
+position, speed and shape of a rising bubble or an oscillating drop.
 
 All are global (reduced over ranks). Most are sums over owned particles and passes over the
 current pair list (the phase fractions of each kernel support, the interface particles).
@@ -13,13 +14,16 @@ share of its cell where ``c >= 1/2`` (a linear ramp in ``c`` across the cell, so
 moves smoothly with the outline); each rank samples its own box near its liquid, with its
 owned and ghost particles, and the sums are reduced. Its cost is ``AREA_REFINE^dim`` samples
 per particle volume, each a kernel sum: about one time step in 2D, several in 3D (see
-``liquid_area``), paid at output times only. The outline rounds a box's corners over about a
+``outline.liquid_area``), paid at output times only. The outline rounds a box's corners over about a
 kernel radius and pulls a convex curve in by ``(2/7) h^2`` times its curvature (Wendland C2),
 so a closed 2D outline reads ``(2 pi / 7) h^2`` short, an annulus about right.
 
 ``front`` (choose it with ``[output] diagnostics = ["conservation", "front"]``) gives the
 largest x and the largest height (last axis) of the liquid's outline: the extreme particle
 coordinates plus ``dx/2``.
+
+``rising`` (the gas) and ``drop`` (the liquid) give a body's centroid, its mean velocity along
+the last axis, its circularity and its mode-2 deformation (:func:`_shape`).
 """
 from __future__ import annotations
 
@@ -29,6 +33,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import GAS, LIQUID
+from .outline import AREA_REFINE, body_outline, liquid_area  # noqa: F401 (AREA_REFINE: public)
 from .physics import PairGeom
 
 if TYPE_CHECKING:
@@ -123,153 +128,6 @@ def roughness(sim: Simulation, geom: PairGeom) -> float:
     return math.sqrt(var) / dx
 
 
-# The liquid's area is sampled on a cell-centred grid of spacing s = dx / AREA_REFINE. Why 4:
-# the sub-cell ramp (_inside_fraction) is exact where the outline is straight and c linear
-# across a cell, and leaves about s^2 / (8 h) of area per unit outline where they are not
-# (c's curvature across the outline, |c''/c'| <~ 1/h), i.e. s / 42 at h = 1.3 dx: well under
-# the outline's own error (corners round over a kernel radius; a flat lattice edge reads
-# c = 0.49, 0.01 dx inside the half spacing). Each halving of s costs 2^dim.
-AREA_REFINE = 4
-# Bounds on the temporaries of the area: sample points per slab of the grid (one float64
-# array of about this size) and (particle, stencil point) pairs per chunk (~4 live arrays).
-_AREA_SLAB = 1 << 21
-_AREA_PAIRS = 1 << 18
-
-
-def _sample_grid(sim: Simulation) -> tuple:
-    """The domain's cell-centred sample grid: lower corner, spacing ``s`` and count ``N`` per
-    axis; point ``i`` at ``lower + (i + 1/2) s``, ``s`` the nearest to ``dx / AREA_REFINE``
-    that fits the domain (exactly that when the domain is a whole number of dx)."""
-    lower = np.asarray(sim.cfg.domain.lower, float)
-    length = np.asarray(sim.cfg.domain.upper, float) - lower
-    n = np.maximum(np.rint(length * AREA_REFINE / sim.dx), 1).astype(np.int64)
-    return lower, length / n, n
-
-
-def _first_sample(y: np.ndarray, lower: np.ndarray, s: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """Index of the first sample point at or above ``y`` per axis, clipped to ``[0, N]``
-    (``y = -inf`` gives 0, ``+inf`` gives N). Every rank computes a shared cut alike, so the
-    ranks' index ranges tile the grid."""
-    with np.errstate(invalid="ignore"):
-        return np.clip(np.ceil((y - lower) / s - 0.5), 0, n).astype(np.int64)
-
-
-def _stencil(rc: float, s: np.ndarray) -> np.ndarray:
-    """Offsets ``o`` (k, dim) from a particle's base sample ``floor(u)`` (``u`` its position in
-    sample units, less 1/2) whose point can lie within ``rc``: the point is ``(o - frac) s``
-    away with ``frac`` in [0, 1), at least ``max(o - 1, -o, 0) s`` per axis."""
-    k = np.ceil(rc / s).astype(np.int64)
-    axes = [np.arange(-kd, kd + 2) for kd in k]
-    off = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, len(s))
-    gap = np.maximum(np.maximum(off - 1, -off), 0) * s
-    return off[np.sum(gap * gap, axis=1) < rc * rc]
-
-
-def _splat(c: np.ndarray, first: np.ndarray, base: np.ndarray, frac: np.ndarray,
-           weight: np.ndarray, off: np.ndarray, s: np.ndarray, kernel, h: float) -> None:
-    """``c[i - first] += weight_b W(|x_i - x_b|)`` for every particle ``b`` and stencil point
-    ``i = base_b + o``, all inside ``c`` (the caller pads it). The sample grid is regular, so
-    it is its own cell list: a particle's neighbours are fixed offsets from its base sample,
-    and the flat key of a pair is ``key(base_b) + key(o)``. Particles sorted by their base
-    row make each chunk's bincount only a band of rows long."""
-    strides = np.r_[np.cumprod(np.asarray(c.shape)[::-1])[::-1][1:], 1]
-    flat, okey = c.reshape(-1), off @ strides
-    step = max(_AREA_PAIRS // len(off), 1)
-    for p0 in range(0, len(base), step):
-        sl = slice(p0, p0 + step)
-        key = ((base[sl] - first) @ strides)[:, None] + okey
-        r2 = np.zeros(key.shape)
-        for d in range(len(s)):          # loop over axes, vectorised over pairs
-            r2 += ((off[:, d] - frac[sl, d, None]) * s[d]) ** 2
-        w = kernel.w(np.sqrt(r2), h) * weight[sl, None]
-        k0 = int(key.min())
-        flat[k0:int(key.max()) + 1] += np.bincount((key - k0).ravel(), weights=w.ravel())
-
-
-def _inside_fraction(c: np.ndarray) -> np.ndarray:
-    """Share of each interior sample's cell where ``c >= 1/2``, from ``c`` padded by one sample
-    on every side: ``clip(1/2 + (c - 1/2) / D, 0, 1)``, ``D = sum_d |c(i + e_d) - c(i - e_d)| / 2``
-    (``sum_d s_d |dc/dx_d|`` by central differences: the change of ``c`` across the cell along
-    its gradient, so a flat outline along an axis is placed exactly). The ramp makes the area
-    move smoothly with the outline instead of in steps of a row of samples (a plain count of
-    ``c >= 1/2`` jumps by 2% when a 0.5 x 1 box at dx 0.05 moves); ``D = 0`` falls back to it."""
-    dim = c.ndim
-    core = (slice(1, -1),) * dim
-    D = np.zeros(c[core].shape)
-    for d in range(dim):
-        hi = tuple(slice(2, None) if k == d else slice(1, -1) for k in range(dim))
-        lo = tuple(slice(None, -2) if k == d else slice(1, -1) for k in range(dim))
-        D += 0.5 * np.abs(c[hi] - c[lo])
-    e = c[core] - 0.5
-    ramp = np.divide(e, D, out=np.where(e >= 0, np.inf, -np.inf), where=D > 0)
-    return np.clip(0.5 + ramp, 0.0, 1.0)
-
-
-def liquid_area(sim: Simulation) -> float:
-    """The liquid's area (volume in 3D): the measure of ``{x : c(x) >= 1/2}``,
-    ``c(x) = sum_{b liquid} V_b W(|x - x_b|, h) / sigma0``, ``V_b = m_b / rho_b``, ``sigma0``
-    the full-lattice Shepard sum (``sim.lc_liq``). ``c`` is 1 inside the liquid and crosses
-    1/2 about half a spacing past a flat lattice's last row, so this is the area inside the
-    liquid's outline: it grows when the liquid spreads, whatever its particles' volumes.
-
-    Sampled at the cell centres of a grid of spacing ``s ~ dx / AREA_REFINE`` over the domain
-    (:func:`_sample_grid`); area = ``prod(s) * sum_i f_i``, ``f_i`` the share of cell ``i``
-    with ``c >= 1/2`` by a linear ramp (:func:`_inside_fraction`; 0 or 1 away from the
-    outline). Each rank sums the points in its own box ``lo <= x < hi`` within ``rc`` of its
-    liquid (owned + ghost: the halo reaches ``rc + skin`` past the box, so ``c`` is complete
-    there), slab by slab along axis 0; the sums are reduced over ranks. Collective.
-
-    Cost, one rank: on planar_rp_1000 0.9 of a time step at dx 0.1 (8 ms against 9 ms) and
-    at dx 0.05 (24 ms against 28 ms); on a 3D liquid layer of 2000 particles 8 steps
-    (0.57 s against 0.07 s: 64 samples per particle volume, ~6000 in a kernel support)."""
-    from mpi4py import MPI
-    parts = sim.parts
-    liq = parts.phase[:parts.n] == LIQUID
-    x = parts.x[:parts.n][liq]
-    lower, s, n = _sample_grid(sim)
-    total = 0.0
-    if len(x):
-        r = sim.comm.rank
-        i0 = np.maximum(_first_sample(sim.dec.lo[r], lower, s, n),
-                        _first_sample(x.min(axis=0) - sim.rc, lower, s, n))
-        i1 = np.minimum(_first_sample(sim.dec.hi[r], lower, s, n),
-                        _first_sample(x.max(axis=0) + sim.rc, lower, s, n))
-        weight = parts.m[:parts.n][liq] / parts.rho[:parts.n][liq] / sim.lc_liq["sigma0"]
-        total = _slab_sum(x, weight, i0, i1, lower, s, sim)
-    return float(sim.comm.allreduce(total, MPI.SUM)) * float(np.prod(s))
-
-
-def _slab_sum(x: np.ndarray, weight: np.ndarray, i0: np.ndarray, i1: np.ndarray,
-              lower: np.ndarray, s: np.ndarray, sim: Simulation) -> float:
-    """Sum of :func:`_inside_fraction` over the samples ``i0 <= i < i1``, in slabs of rows
-    along axis 0. ``c`` is evaluated one sample past each slab's faces (for the ramp), in an
-    array padded by a stencil's width so that every particle reaching the slab fits."""
-    if np.any(i1 <= i0):
-        return 0.0
-    u = (x - lower) / s - 0.5
-    base = np.floor(u).astype(np.int64)
-    order = np.argsort(base[:, 0], kind="stable")
-    base, frac, weight = base[order], (u - base)[order], weight[order]
-    off = _stencil(sim.rc, s)
-    omin, omax = off.min(axis=0), off.max(axis=0)
-    pad = omax - omin
-    rows = max(int(_AREA_SLAB // np.prod(i1[1:] - i0[1:] + 2 + 2 * pad[1:])) - 2, 1)
-    total = 0.0
-    for a in range(int(i0[0]), int(i1[0]), rows):
-        lo = np.r_[a, i0[1:]] - 1                       # the samples c is needed at: lo..hi
-        hi = np.r_[min(a + rows, int(i1[0])), i1[1:]]
-        p0 = np.searchsorted(base[:, 0], lo[0] - omax[0], side="left")
-        p1 = np.searchsorted(base[:, 0], hi[0] - omin[0], side="right")
-        b = base[p0:p1]
-        near = np.all((b + omax >= lo) & (b + omin <= hi), axis=1)
-        c = np.zeros(hi - lo + 1 + 2 * pad)
-        _splat(c, lo - pad, b[near], frac[p0:p1][near], weight[p0:p1][near], off, s,
-               sim.kernel, sim.h)
-        inner = tuple(slice(p, p + m + 1) for p, m in zip(pad, hi - lo))
-        total += float(np.sum(_inside_fraction(c[inner])))
-    return total
-
-
 def slab_radius(sim: Simulation) -> float:
     """The planar bubble's ``R`` from where its liquid slab is: the liquid's mean height less
     half its thickness ``H = R_inf - R0`` and the gas region's floor,
@@ -348,6 +206,53 @@ def _front(sim: Simulation, geom: PairGeom) -> dict:
     return {"front_x": float(out[0]), "front_height": float(out[1])}
 
 
+def _shape(sim: Simulation, phase: int) -> dict:
+    """Where a phase's body is and its shape (Hysing et al. 2009, sec. 4.1, for a bubble):
+
+    - ``centroid_x``, ``centroid_y``: ``sum V_b x_b / sum V_b`` over the phase's particles
+      (``centroid_y`` along the last axis, the height);
+    - ``rise_velocity``: ``sum V_b u_b / sum V_b``, the last component;
+    - ``circularity``: ``pi d_a / P_b``, ``d_a = 2 sqrt(A / pi)`` the diameter of the circle of
+      the body's area ``A`` and ``P_b`` its perimeter, both of its outline against the other
+      fluid (:func:`outline.body_outline`); 1 for a circle, less otherwise; NaN in 3D;
+    - ``deformation``: ``(I_xx - I_yy) / (I_xx + I_yy)``, ``I_kk = sum V_b (x_bk - xc_k)^2`` (the
+      first and last axes), which for ``r = R (1 + e cos 2 theta)`` is ``e`` to first order:
+      the amplitude of the mode-2 oscillation of a drop.
+
+    All sums are over every particle of the phase (several bodies count as one).
+    ``V = m / rho``. Collective."""
+    from mpi4py import MPI
+    parts, n = sim.parts, sim.parts.n_owned
+    sel = parts.phase[:n] == phase
+    vol = parts.m[:n][sel] / parts.rho[:n][sel]
+    x, v = parts.x[:n][sel], parts.v[:n][sel]
+    dim = sim.dim
+    s1 = sim.comm.allreduce(np.r_[np.sum(vol), vol @ x, vol @ v[:, -1]], MPI.SUM)
+    if s1[0] <= 0:
+        return dict.fromkeys(DIAGNOSTICS["rising"][1], float("nan"))
+    xc = s1[1:1 + dim] / s1[0]
+    d = x - xc
+    ixx, iyy = sim.comm.allreduce(np.array([vol @ d[:, 0] ** 2, vol @ d[:, -1] ** 2]), MPI.SUM)
+    area, perimeter = body_outline(sim, phase)
+    circ = (math.pi * 2.0 * math.sqrt(area / math.pi) / perimeter
+            if dim == 2 and perimeter > 0 else float("nan"))
+    return {"centroid_x": float(xc[0]), "centroid_y": float(xc[-1]),
+            "rise_velocity": float(s1[-1] / s1[0]), "circularity": circ,
+            "deformation": float((ixx - iyy) / (ixx + iyy)) if ixx + iyy > 0 else 0.0}
+
+
+def _rising(sim: Simulation, geom: PairGeom) -> dict:
+    """:func:`_shape` of the gas (a rising bubble)."""
+    return _shape(sim, GAS)
+
+
+def _drop(sim: Simulation, geom: PairGeom) -> dict:
+    """:func:`_shape` of the liquid (an oscillating drop)."""
+    return _shape(sim, LIQUID)
+
+
+_SHAPE_COLUMNS = ("centroid_x", "centroid_y", "rise_velocity", "circularity", "deformation")
+
 # The diagnostics a scene may choose (``[output] diagnostics``): name -> (measure, the
 # series.csv columns it gives). A new scene class (a drop, a rising bubble) adds one function
 # and one entry here, and its name to config.DIAGNOSTIC_NAMES (which checks the scene file).
@@ -356,6 +261,8 @@ DIAGNOSTICS = {
     "conservation": (_conservation, ("kinetic_energy", "liquid_volume_drift", "liquid_area",
                                      "mixing", "gas_umax")),
     "front": (_front, ("front_x", "front_height")),
+    "rising": (_rising, _SHAPE_COLUMNS),
+    "drop": (_drop, _SHAPE_COLUMNS),
 }
 
 

@@ -39,3 +39,23 @@ def test_liquid_area_and_front_match_one_rank(scene):
     # the ranks' sample points tile the grid; only the order of the sums differs
     assert many["area"] == pytest.approx(one["area"], rel=1e-12)
     assert many["front_x"] == one["front_x"] and many["front_height"] == one["front_height"]
+
+
+@ONE_VS_N
+def test_body_shape_matches_one_rank():
+    """The rising bubble's centroid, speed, circularity and deformation (outline.body_outline
+    over the ranks' tiles) on N ranks and on 1, the liquid disturbed by global id."""
+    def shape(comm) -> dict:
+        cfg = config.load(ROOT / "config" / "rising_bubble_tc1.toml",
+                          ("scene.dx=0.05", "time.settle=0"))
+        sim = Simulation(cfg, comm, [])
+        p, n = sim.parts, sim.parts.n_owned
+        noise = np.random.default_rng(5).normal(scale=0.2 * sim.dx,
+                                                size=(comm.allreduce(n), 2))
+        p.x[:n] += noise[p.gid[:n]] * (p.phase[:n] != 2)[:, None]
+        sim.rebuild()
+        return measure(sim, names=("rising",))
+    one, many = shape(MPI.COMM_SELF), shape(COMM)
+    assert 0.9 < one["circularity"] < 1.0
+    for key, value in one.items():
+        assert many[key] == pytest.approx(value, rel=1e-11, abs=1e-14), key
