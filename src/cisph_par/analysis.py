@@ -281,3 +281,68 @@ def asymmetry(x: np.ndarray, v: np.ndarray, partner: np.ndarray, fold: int,
     dx = np.linalg.norm((x[:, :2] - c) @ T.T - (x[b, :2] - c), axis=1)
     dv = np.linalg.norm(v[:, :2] @ T.T - v[b, :2], axis=1)
     return np.where(ok, dx, np.nan), np.where(ok, dv, np.nan)
+
+
+# ----------------------------------------------------------------- the oscillating drop
+def lamb_frequency_2d(n: int, sigma: float, rho_l: float, rho_g: float, R: float) -> float:
+    """Angular frequency of mode ``n`` of a 2D (cylindrical) drop of radius ``R`` in an unbounded
+    outer fluid, inviscid, small amplitude (Rayleigh 1879; Lamb, Hydrodynamics, sec. 275):
+
+        omega^2 = (n^3 - n) sigma / ((rho_l + rho_g) R^3)
+
+    (the inner potential ``r^n cos n theta``, the outer ``r^-n cos n theta``; the capillary
+    pressure of ``r = R + a cos n theta`` is ``sigma (n^2 - 1) a / R^2``)."""
+    return math.sqrt((n ** 3 - n) * sigma / ((rho_l + rho_g) * R ** 3))
+
+
+def viscous_decay_2d(n: int, nu: float, R: float) -> float:
+    """Amplitude decay rate of mode ``n`` of a 2D drop, small viscosity (the boundary layer
+    ``sqrt(nu/omega)`` thin against ``R``), outer fluid negligible:
+
+        gamma = 2 n (n - 1) nu / R^2
+
+    from the dissipation of the potential flow ``phi = A r^n cos n theta``: ``D = 2 mu int
+    e:e dA = mu oint d|u|^2/dr ds = 4 pi mu n^2 (n - 1) A^2 R^(2n-2)`` against the kinetic
+    energy ``K = pi rho n A^2 R^(2n) / 2`` at the same ``A``, and ``2 gamma = <D>/E = D/(2 K)``
+    (docs/validation.md, section 21; Lamb's 3D analogue is ``(n - 1)(2n + 1) nu / R^2``)."""
+    return 2.0 * n * (n - 1) * nu / R ** 2
+
+
+def mode2_deformation(eps: float) -> float:
+    """``D = (Ixx - Iyy) / (Ixx + Iyy)`` of the area moments of ``r = R s(theta)``,
+    ``s = (1 + eps cos 2 theta) / norm`` (scene.radial_scale; the norm cancels):
+    ``int s^4 cos 2theta / int s^4 = (4 eps + 3 eps^3) / (2 + 6 eps^2 + 3 eps^4 / 4)``, ``2 eps``
+    at first order."""
+    return (4.0 * eps + 3.0 * eps ** 3) / (2.0 + 6.0 * eps ** 2 + 0.75 * eps ** 4)
+
+
+def fit_damped_cosine(t: Sequence[float], x: Sequence[float],
+                      omega0: Optional[float] = None) -> dict:
+    """Least-squares fit of ``x(t) = A exp(-gamma t) cos(omega t + phi) + B`` (scipy's
+    ``curve_fit``), started from ``omega0`` (default: the upward zero crossings of ``x`` less
+    its mean, :func:`crossing_frequency`), ``gamma = 0``, ``A = x(0) - mean``. Returns ``A``,
+    ``gamma``, ``omega``, ``phi``, ``B``, their standard errors (``d_...``), the residual's
+    RMS and its ratio to ``|A|`` (``rel_rms``), and the periods spanned."""
+    from scipy.optimize import curve_fit
+    t, x = np.asarray(t, float), np.asarray(x, float)
+    ok = np.isfinite(t) & np.isfinite(x)
+    t, x = t[ok], x[ok]
+    if omega0 is None:
+        f, _ = crossing_frequency(t, x - x.mean())
+        omega0 = 2.0 * math.pi * f
+    if not (omega0 > 0 and math.isfinite(omega0)) or len(t) < 6:
+        raise ValueError("fit_damped_cosine: no oscillation to fit")
+
+    def model(tt, A, g, w, ph, B):
+        return A * np.exp(-g * (tt - t[0])) * np.cos(w * (tt - t[0]) + ph) + B
+    p, cov = curve_fit(model, t, x, p0=[x[0] - x.mean(), 0.0, omega0, 0.0, x.mean()])
+    err = np.sqrt(np.abs(np.diag(cov)))
+    rms = float(np.sqrt(np.mean((x - model(t, *p)) ** 2)))
+    if p[0] < 0:                                  # one sign for A: phi takes the half turn
+        p[0], p[3] = -p[0], p[3] + math.pi
+    names = ("A", "gamma", "omega", "phi", "B")
+    out = {k: float(v) for k, v in zip(names, p)}
+    out.update({f"d_{k}": float(e) for k, e in zip(names, err)})
+    out.update(rms=rms, rel_rms=rms / abs(p[0]) if p[0] else math.inf,
+               periods=float((t[-1] - t[0]) * p[2] / (2.0 * math.pi)))
+    return out

@@ -67,8 +67,8 @@ class Shape:
     r_inner: Optional[float] = None
     r_outer: Optional[float] = None
     file: Optional[str] = None
-    mode: int = 0           # circle/annulus: r -> r (1 + amplitude cos(mode theta)) / norm
-    amplitude: float = 0.0  # (scene.radial_scale; 0: round)
+    mode: int = 0           # circle (annulus: its inner circle) r = R (1 + amplitude
+    amplitude: float = 0.0  # cos(mode theta)) / norm (scene.radial_scale); 0: round
 
 
 @dataclass(frozen=True)
@@ -245,13 +245,20 @@ def _shape(data: Any, path: str, dim: int, base: Path) -> Shape:
         vals["amplitude"] = t.take("amplitude", _float, 0.0,
                                    lambda v: None if abs(v) <= 0.5 else "must lie in [-0.5, 0.5]")
         if vals["amplitude"] != 0.0 and vals["mode"] == 0:
-            raise InputError(f"{path}.mode: required with an amplitude (r = R (1 + eps cos n theta))")
+            raise InputError(f"{path}.mode: required with an amplitude (r = R (1 + a cos n theta))")
     t.done()
     if kind == "box" and any(lo >= up for lo, up in zip(vals["lower"], vals["upper"])):
         raise InputError(f"{path}: lower must be below upper in every direction")
-    if kind in ("annulus", "shell") and vals["r_inner"] >= vals["r_outer"]:
-        raise InputError(f"{path}: r_inner must be smaller than r_outer")
+    eps = vals.get("amplitude", 0.0)
+    if kind in ("annulus", "shell") and vals["r_inner"] * _scale_max(eps) >= vals["r_outer"]:
+        raise InputError(f"{path}: r_inner must be smaller than r_outer"
+                         + (" (r_inner perturbed, at its largest)" if eps else ""))
     return Shape(type=kind, **vals)
+
+
+def _scale_max(eps: float) -> float:
+    """The largest ``s(theta)`` of a mode-n perturbation (scene.radial_scale)."""
+    return (1.0 + abs(eps)) / math.sqrt(1.0 + 0.5 * eps * eps)
 
 
 def shape_bounds(s: Shape, dim: int) -> tuple:
@@ -262,8 +269,7 @@ def shape_bounds(s: Shape, dim: int) -> tuple:
         from .scene import polygon_vertices
         v = polygon_vertices(s.file)
         return tuple(v.min(axis=0)), tuple(v.max(axis=0))
-    r = s.radius if s.radius is not None else s.r_outer
-    r *= (1.0 + abs(s.amplitude)) / math.sqrt(1.0 + 0.5 * s.amplitude ** 2)  # radial_scale's max
+    r = s.radius * _scale_max(s.amplitude) if s.radius is not None else s.r_outer
     return tuple(c - r for c in s.center), tuple(c + r for c in s.center)
 
 

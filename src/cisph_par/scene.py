@@ -117,13 +117,34 @@ def inside(shape: Shape, x: np.ndarray) -> np.ndarray:
     if shape.type == "box":
         return np.all((x >= np.asarray(shape.lower)) & (x <= np.asarray(shape.upper)), axis=1)
     if shape.type in ("circle", "sphere"):
-        return np.sum((x - np.asarray(shape.center)) ** 2, axis=1) <= shape.radius ** 2
+        s2 = radial_scale(shape, x) ** 2
+        return np.sum((x - np.asarray(shape.center)) ** 2, axis=1) <= shape.radius ** 2 * s2
     if shape.type in ("annulus", "shell"):
         r2 = np.sum((x - np.asarray(shape.center)) ** 2, axis=1)
-        return (r2 >= shape.r_inner ** 2) & (r2 <= shape.r_outer ** 2)
+        s2 = radial_scale(shape, x) ** 2          # a perturbed annulus: its inner circle only
+        return (r2 >= shape.r_inner ** 2 * s2) & (r2 <= shape.r_outer ** 2)
     if shape.type == "polygon":
         return _in_polygon(polygon_vertices(shape.file), x)
     raise InputError(f"shape.type: unknown shape '{shape.type}'")
+
+
+def radial_scale(shape: Shape, x: np.ndarray) -> np.ndarray | float:
+    """The factor ``s(theta)`` by which a 2D circle's radius (an annulus's inner radius) is
+    scaled at the polar angle ``theta`` of each point ``x`` about the centre (1 if round):
+
+        s(theta) = (1 + eps cos(n theta)) / sqrt(1 + eps^2 / 2),   n = mode, eps = amplitude,
+
+    so the boundary is ``r = R s(theta)``, a mode-``n`` deformation of relative amplitude
+    ``eps / sqrt(1 + eps^2/2)``. Why the normalisation: the area ``int r^2/2 dtheta`` is
+    ``pi R^2 mean(s^2)`` and ``mean(s^2) = 1`` exactly, so a perturbed disc keeps the area
+    ``pi R^2`` of the round one at every ``eps`` (an annulus ``pi (r_o^2 - r_i^2)``), and ``R``
+    is the area-equivalent radius Lamb's frequency refers to."""
+    if shape.amplitude == 0.0:
+        return 1.0
+    d = x - np.asarray(shape.center)
+    th = np.arctan2(d[:, 1], d[:, 0])
+    eps = shape.amplitude
+    return (1.0 + eps * np.cos(shape.mode * th)) / np.sqrt(1.0 + 0.5 * eps * eps)
 
 
 def _in_polygon(v: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -192,8 +213,36 @@ def _fill_rings(shape: Shape, dim: int, dx: float) -> tuple[np.ndarray, np.ndarr
         raise InputError(f"lattice = \"rings\": only for a 2D circle or annulus (got a {dim}D "
                          f"{shape.type})")
     if shape.type == "circle":
-        return rings(shape.center, 0.0, shape.radius, dx)
-    return rings(shape.center, shape.r_inner, shape.r_outer, dx)
+        pts, area = rings(shape.center, 0.0, shape.radius, dx)
+    else:
+        pts, area = rings(shape.center, shape.r_inner, shape.r_outer, dx)
+    if shape.amplitude == 0.0:
+        return pts, area
+    return _perturb_rings(shape, pts, area)
+
+
+def _perturb_rings(shape: Shape, pts: np.ndarray, area: np.ndarray) -> tuple:
+    """A ring packing moved radially onto a perturbed shape (:func:`radial_scale`), each
+    point's area its ring share times the map's area Jacobian ``(r'/r) dr'/dr``.
+
+    Disc: ``r' = r s(theta)`` (a uniform stretch along each ray; Jacobian ``s^2``). Annulus:
+    ``r' = r + a (r_o - r) / (r_o - r_i)``, ``a = r_i (s - 1)``, which moves the inner circle to
+    ``r_i s`` and keeps the outer one (Jacobian ``(r'/r)(1 - a / (r_o - r_i))``). Both keep the
+    total area exactly: ``r' dr'/dr`` is linear in ``r``, so the ring's midpoint rule is exact
+    for it, and on a ring of more than ``2 n`` points the discrete mean over ``theta`` of its
+    ``cos(n theta)`` and ``cos^2`` terms equals the continuous one (mode 2: every ring; the
+    disc's centre point stays)."""
+    c = np.asarray(shape.center, float)
+    d = pts - c
+    r = np.linalg.norm(d, axis=1)
+    s = radial_scale(shape, pts)
+    if shape.type == "circle":
+        s = np.where(r > 0, s, 1.0)
+        return c + d * s[:, None], area * s * s
+    a = shape.r_inner * (s - 1.0)
+    r_new = r + a * (shape.r_outer - r) / (shape.r_outer - shape.r_inner)
+    jac = (r_new / r) * (1.0 - a / (shape.r_outer - shape.r_inner))
+    return c + d * (r_new / r)[:, None], area * jac
 
 
 def _fill(shape: Shape, dim: int, dx: float, kind: str, origin, wrap) -> tuple[np.ndarray, np.ndarray]:
