@@ -626,7 +626,7 @@ def measured_inputs(ok: List[dict]) -> dict:
          "ghost_cols": max(h["ghosts"] for h in hp) / (2 * per_col),
          "bytes_per_ghost": med(two, "step:bytes_out") / max(h["sent_rows"] for h in hp),
          "updates": med(two, "step:halo_calls"), "py_allreduce": allreduces(two) + 1,
-         "setup_red": max(med(r, "ev:PCSetUp.numReductions") for r in ok),
+         "setup_red_fit": setup_reductions(ok),
          "its_warm": max(max(r["ksp_its"]) for r in ok),
          # one (rank, shift) pass of build_halo / one box of owner(), per particle
          "halo_pass_s": rb["build_halo"] / (2 * rb_n), "owner_pass_s": rb["migrate"] / rb_n,
@@ -643,6 +643,17 @@ def measured_inputs(ok: List[dict]) -> dict:
     return m
 
 
+def setup_reductions(ok: List[dict]) -> tuple:
+    """PETSc reductions in a step's AMG set-up against log2(ranks), at the largest size run
+    on more than one rank count (they grow with the ranks: the coarse levels)."""
+    n = max(r["n"] for r in ok if r["ranks"] > 1)
+    rr = [r for r in ok if r["n"] == n and r["ranks"] > 1]
+    if len({r["ranks"] for r in rr}) < 2:
+        return (max(med(r, "ev:PCSetUp.numReductions") for r in rr), 0.0)
+    return fit_lin([np.log2(r["ranks"]) for r in rr],
+                   [med(r, "ev:PCSetUp.numReductions") for r in rr])
+
+
 def allreduces(r: dict) -> float:
     """Python-level allreduces per step (rank 0, median step); the runner adds one more."""
     return float(np.median([sum(v for k, v in st["coll"].items()
@@ -657,7 +668,8 @@ def model_rows(m: dict, n_total: float, ranks: List[int], dim: int = 2) -> List[
         c, s = m["ghost_cols"], n ** (1 / dim)          # halo depth, box side (spacings)
         ghosts, peers, lg = (s + 2 * c) ** dim - n, 3 ** dim - 1, np.log2(p)
         rows = m["liquid_frac"] * n
-        reds = m["py_allreduce"] + m["setup_red"] + (m["its_warm"] + 2) * m["red_per_it"]
+        reds = m["py_allreduce"] + m["setup_red_fit"][0] + m["setup_red_fit"][1] * lg + \
+            (m["its_warm"] + 2) * m["red_per_it"]
         t = {"local": m["floor_s"] + m["local_s_per_particle"] * (n + ghosts),
              "amg": m["setup_reuse_s_per_row"] * rows,
              "ksp": m["its_warm"] * m["ksp_s_per_row_it"] * rows,
@@ -688,7 +700,7 @@ def model(res: List[dict], n_total: float = 1e8) -> str:
             "halo", "allreduces", "rebuild (amortised)", "dense Alltoallv", "step [ms]",
             "efficiency vs 100 ranks"]
     fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else \
-        (f"{v[0]:.3g} + {v[1]:.3g} log10(rows)" if isinstance(v, tuple) else str(v))  # noqa
+        (f"{v[0]:.3g} + {v[1]:.3g} log(x)" if isinstance(v, tuple) else str(v))  # noqa
     its = {k.split(":")[1]: v[0] + v[1] * np.log10(m["liquid_frac"] * n_total)
            for k, v in m.items() if k.startswith("its_cold_fit")}
     lines = ["### Model inputs (measured)", "", "\n".join(f"- {k}: {fmt(v)}" for k, v in m.items()),
