@@ -169,18 +169,18 @@ SETS = ("scene.dx=0.1", "wall.0.shape.r_outer=1.3", "time.t_end=30.0",
         'output.diagnostics=["conservation","drop"]', 'output.fields=["x","phase"]')
 TIMEOUT = 600           # the run takes ~30 s on one rank of an idle machine
 # The frequency: issue 16 asks for 2% of Lamb's; the resolution study (docs/validation.md,
-# section 21) measured the method at -2.5% at this spacing and +2.0% at dx = 0.05 (the sign
-# changes between them), the fit over different windows of one run spreads by 1%: 4% bounds
-# the method at both spacings. A fault in the stiffness or the inertia of 8% moves omega by 4%;
-# half the surface tension moves it by 29%.
+# section 21, the scene's stress form) measured -3.1% at this spacing over [0, 30] and +1.0%
+# at dx = 0.05 (+0.6% over [0, 60]), the fit over different windows of one run spreads by 1%:
+# 4% bounds the method at this spacing. A fault in the stiffness or the inertia of 8% moves
+# omega by 4%; half the surface tension moves it by 29%.
 TOL_OMEGA = 0.04
-# The decay: the theory's gamma = 2 n (n - 1) nu / R^2 holds for potential flow's dissipation
-# 2 mu int e:e; the method's viscous term dissipates mu int |grad u|^2 = mu int e:e on a
-# potential flow (docs/method.md, "Viscosity"), so it decays at gamma / 2, less the dissipation
-# its support cut at the interface misses (a fraction of order h/R). Measured: 0.39-0.51 of
-# gamma at dx 0.1 and 0.05. The band [0.3, 0.65] of gamma holds that and fails a viscosity
-# halved or doubled.
-DECAY_BAND = (0.3, 0.65)
+# The decay: the theory's gamma = 2 n (n - 1) nu / R^2 is the small-viscosity limit (the
+# potential flow's dissipation 2 mu int e:e), whose boundary-layer correction here is of order
+# sqrt(2 nu / omega) / R = 0.2. The scene's stress form dissipates 2 mu e:e (physics/viscosity.py,
+# StressViscosity); measured over [0, 30]: 0.94 of gamma at dx 0.1, 0.80 at dx 0.05 (the
+# F_ab Laplacian alone: 0.51 and 0.42). The band [0.7, 1.2] holds the method and fails the
+# Laplacian form, a viscosity halved (about 0.47) or doubled (about 1.9).
+DECAY_BAND = (0.7, 1.2)
 TOL_AREA = 0.005        # issue 16: the drop's area within 0.5%
 
 
@@ -224,7 +224,7 @@ def test_the_drop_oscillates_at_lambs_frequency(run_dir: Path) -> None:
     assert abs(f["omega"] / th["omega"] - 1.0) < TOL_OMEGA, (f["omega"], th["omega"])
 
 
-def test_the_drop_decays_at_the_methods_viscous_rate(run_dir: Path) -> None:
+def test_the_drop_decays_at_the_viscous_rate(run_dir: Path) -> None:
     s, th = _series(run_dir), _theory(run_dir)
     f = analysis.fit_damped_cosine(s["t"], s["deformation"], th["omega"])
     ratio = f["gamma"] / th["gamma"]

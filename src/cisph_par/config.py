@@ -114,6 +114,7 @@ class Phase:
     nu: float = 0.0
     density_kernel: str = "quintic"    # gas only: the summation's kernel, or "scene"
     calibrate_mass: bool = True         # gas only: masses that make the initial density rho
+    viscous_form: str = "laplacian"     # liquid only: "laplacian" (F_ab) or "stress"
 
 
 @dataclass(frozen=True)
@@ -194,6 +195,8 @@ class Output:
 @dataclass(frozen=True)
 class Physics:
     gravity: Optional[tuple] = None
+    # the viscous term also between gas and liquid, with the pair's harmonic-mean viscosity
+    interface_viscosity: bool = False
 
 
 @dataclass(frozen=True)
@@ -345,8 +348,10 @@ def _phases(raw: dict, preset: dict) -> dict:
             else "scene"
         cal = p.take("calibrate_mass", _bool, preset["calibrate_mass"]) if name == "gas" \
             else False
+        form = p.take("viscous_form", _str, "laplacian", _one_of(("laplacian", "stress"))) \
+            if name == "liquid" else "laplacian"
         p.done()
-        out[name] = Phase(name, model, rho, c, nu, dk, cal)
+        out[name] = Phase(name, model, rho, c, nu, dk, cal, form)
     return out
 
 
@@ -489,7 +494,9 @@ def _optional_sections(raw: dict, dim: int, preset: dict) -> dict:
         raise InputError("output.diagnostics: must include 'bubble' for reference.model = "
                          f"'{ref.model}' (its errors are of the bubble's R and P_B)")
     _check_output_counts(time, out)
-    phys = _section(raw, "physics", Physics, {"gravity": (_vec(dim), None, None)}) or Physics()
+    phys = _section(raw, "physics", Physics, {"gravity": (_vec(dim), None, None),
+                                              "interface_viscosity": (_bool, False, None)}) \
+        or Physics()
     _check_gravity_reference(ref, phys)
     shift = _section(raw, "shifting", Shifting, {
         "coeff": (_float, 0.05, _shift_coeff), "interval": (_int, 1, _positive),

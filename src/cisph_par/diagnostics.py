@@ -216,8 +216,9 @@ def _shape(sim: Simulation, phase: int) -> dict:
       the body's area ``A`` and ``P_b`` its perimeter, both of its outline against the other
       fluid (:func:`outline.body_outline`); 1 for a circle, less otherwise; NaN in 3D;
     - ``deformation``: ``(I_xx - I_yy) / (I_xx + I_yy)``, ``I_kk = sum V_b (x_bk - xc_k)^2`` (the
-      first and last axes), which for ``r = R (1 + e cos 2 theta)`` is ``e`` to first order:
-      the amplitude of the mode-2 oscillation of a drop.
+      first and last axes), which for ``r = R (1 + e cos 2 theta)`` is ``2 e`` to first order
+      (``I_xx - I_yy = pi e R^4``, ``I_xx + I_yy = pi R^4 / 2``): the mode-2 oscillation's
+      amplitude.
 
     All sums are over every particle of the phase (several bodies count as one).
     ``V = m / rho``. Collective."""

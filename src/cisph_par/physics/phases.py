@@ -23,24 +23,27 @@ from ..errors import InputError
 # with a's nu; "gas law": a's density sums over b; "wall pressure": a takes b's pressure;
 # "interface": b's pressure is a Dirichlet value for a's PPE, through the interface row and
 # the boundary form; "free surface": the boundary form at P_inf; "liquid wall": the wall is an
-# unknown of a's PPE with the wall condition as its row). A pair absent from the table has no
+# unknown of a's PPE with the wall condition as its row; "interface viscosity": the viscous
+# term across the interface, with the pair's harmonic-mean mu, when [physics]
+# interface_viscosity is on, built with "viscosity"). A pair absent from the table has no
 # treatment and is refused where it occurs.
 INTERACTIONS: dict = {
     ("gas", "gas"): ("gas law", "viscosity"),
     ("gas", "wall"): ("viscosity",),
-    ("gas", "liquid"): (),
+    ("gas", "liquid"): ("interface viscosity",),
     ("wall", "gas"): ("wall pressure",),
     ("wall", "wall"): (),
     ("wall", "liquid"): ("liquid wall",),
     ("liquid", "liquid"): ("viscosity",),
     ("liquid", "wall"): ("liquid wall", "viscosity"),
-    ("liquid", "gas"): ("interface row", "liquid boundary"),
+    ("liquid", "gas"): ("interface row", "liquid boundary", "interface viscosity"),
     ("liquid", "ambient"): ("liquid boundary",),
 }
 # Models a scene switches on by a section of its own, not by a pair of phases.
-SCENE_MODELS = ("gravity", "surface tension", "relaxation", "shifting")
+SCENE_MODELS = ("gravity", "surface tension", "relaxation", "shifting", "stress viscosity")
 # The pipeline's order: within each hook, models run in this order.
-ORDER = ("gas law", "interface row", "wall pressure", "viscosity", "gravity", "surface tension",
+ORDER = ("gas law", "interface row", "wall pressure", "viscosity", "stress viscosity", "gravity",
+         "surface tension",
          "liquid wall", "liquid boundary", "relaxation", "shifting")
 
 
@@ -76,12 +79,46 @@ def check_pairs(phi, phj) -> None:
 def _viscosity(cfg, treatments: dict):
     from .viscosity import Viscosity
     partners: dict = {}
+    stress = _stress_form(cfg)
     for (a, b), what in INTERACTIONS.items():
         if "viscosity" in what and a in cfg.phases and (a, b) in treatments:
             nu = cfg.phases[a].nu
+            if stress and a == "liquid":     # the Laplacian's share of the stress form's nu
+                nu *= STRESS_LAPLACIAN_SHARE
             code = PHASE_CODES[a]
             partners[code] = (nu, partners.get(code, (nu, ()))[1] + (PHASE_CODES[b],))
-    return Viscosity(partners) if any(nu > 0 for nu, _ in partners.values()) else None
+    cross = {}
+    if cfg.physics.interface_viscosity:
+        from .viscosity import interface_nu
+        ph = cfg.phases
+        for (a, b), what in treatments.items():
+            if "interface viscosity" in what and a in ph and b in ph:
+                cross[(PHASE_CODES[a], PHASE_CODES[b])] = interface_nu(
+                    ph[a].nu * ph[a].rho, ph[b].nu * ph[b].rho, ph[a].rho)
+    if not any(nu > 0 for nu, _ in partners.values()) and not any(cross.values()):
+        return None
+    return Viscosity(partners, cross)
+
+
+# With [phase.liquid] viscous_form = "stress" the liquid's nu is split: this share goes to the
+# F_ab Laplacian (physics/viscosity.py, viscous_accel), the rest to the stress divergence
+# (StressViscosity); in the bulk both are nu lap u, so the sum is the liquid's nu. Why a
+# share: the stress form is built from first derivatives and does not see the lattice's
+# odd-even mode, which the F_ab Laplacian damps; alone it let a drop at dx 0.05 turn
+# unstable in its second period (docs/validation.md, section 21).
+STRESS_LAPLACIAN_SHARE = 0.25
+
+
+def _stress_form(cfg) -> bool:
+    liq = cfg.phases.get("liquid")
+    return liq is not None and liq.viscous_form == "stress" and liq.nu > 0
+
+
+def _stress_viscosity(cfg, treatments: dict):
+    from .viscosity import StressViscosity
+    liq = cfg.phases.get("liquid")
+    return (StressViscosity(liq.nu * (1.0 - STRESS_LAPLACIAN_SHARE), liq.rho)
+            if _stress_form(cfg) else None)
 
 
 def _surface_tension(cfg, treatments: dict):
@@ -158,7 +195,8 @@ def _shifting(cfg, treatments: dict):
 
 FACTORIES: dict[str, Callable] = {
     "gas law": _gas_law, "interface row": _interface_row, "wall pressure": _wall_pressure,
-    "viscosity": _viscosity, "gravity": _gravity, "surface tension": _surface_tension,
+    "viscosity": _viscosity, "stress viscosity": _stress_viscosity, "gravity": _gravity,
+    "surface tension": _surface_tension,
     "liquid boundary": _liquid_boundary, "liquid wall": _liquid_wall, "relaxation": _relaxation,
     "shifting": _shifting,
 }

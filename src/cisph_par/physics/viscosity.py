@@ -29,8 +29,10 @@ def viscous_accel(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarr
     return g.sum(coef[:, None] * (v[g.i] - v[g.j])) / np.reshape(moment, (-1, 1))
 
 
-def pair_viscosity(phi: np.ndarray, phj: np.ndarray, nu: dict) -> np.ndarray:
-    """Per-pair ``nu``: ``nu[code_a]`` where ``b`` is one of ``code_a``'s partners, else 0.
+def pair_viscosity(phi: np.ndarray, phj: np.ndarray, nu: dict, cross: dict | None = None
+                   ) -> np.ndarray:
+    """Per-pair ``nu``: ``nu[code_a]`` where ``b`` is one of ``code_a``'s partners, else 0;
+    then ``cross[(code_a, code_b)]`` for the pairs of two phases it names.
 
     ``nu`` maps a phase code to ``(nu, partner codes)``.
     """
@@ -38,7 +40,18 @@ def pair_viscosity(phi: np.ndarray, phj: np.ndarray, nu: dict) -> np.ndarray:
     for code, (value, partners) in nu.items():
         if value > 0:
             out[(phi == code) & np.isin(phj, partners)] = value
+    for (a, b), value in (cross or {}).items():
+        out[(phi == a) & (phj == b)] = value
     return out
+
+
+def interface_nu(mu_a: float, mu_b: float, rho_a: float) -> float:
+    """The ``nu`` a row of phase ``a`` uses with a neighbour of phase ``b`` across the
+    interface: ``mu_ab / rho_a``, ``mu_ab = 2 mu_a mu_b / (mu_a + mu_b)`` (Hu & Adams 2006,
+    eq. 12; the harmonic mean keeps the shear stress continuous across a jump of viscosity).
+    Dividing the same ``mu_ab`` by each row's own density makes the pair's forces
+    ``m_a a_a = -m_b a_b``: momentum is conserved across the interface."""
+    return 2.0 * mu_a * mu_b / (mu_a + mu_b) / rho_a if mu_a > 0 and mu_b > 0 else 0.0
 
 
 class Viscosity(Model):
@@ -46,22 +59,94 @@ class Viscosity(Model):
     interaction table gives it (:data:`~cisph_par.physics.phases.INTERACTIONS`), each pair with
     the ``nu`` of the row's phase; and the viscous limit ``0.125 h^2 / nu_max``.
 
-    ``partners`` maps a phase code to ``(nu, partner codes)``."""
+    ``partners`` maps a phase code to ``(nu, partner codes)``; ``cross`` (optional) a pair of
+    phase codes to the ``nu`` between them (:func:`interface_nu`, ``[physics]
+    interface_viscosity``)."""
 
     name = "viscosity"
 
-    def __init__(self, partners: dict) -> None:
-        self.partners = partners
-        self.nu_max = max([nu for nu, _ in partners.values()] + [0.0])
+    def __init__(self, partners: dict, cross: dict | None = None) -> None:
+        self.partners, self.cross = partners, cross or {}
+        self.nu_max = max([nu for nu, _ in partners.values()] + list(self.cross.values())
+                          + [0.0])
 
     def dt_limits(self, sim, umax: float) -> dict:
         return {"viscous": 0.125 * sim.h * sim.h / self.nu_max} if self.nu_max > 0 else {}
 
     def rebuild(self, sim) -> None:
-        self.nu_pair = pair_viscosity(sim.phi, sim.phj, self.partners)
+        self.nu_pair = pair_viscosity(sim.phi, sim.phj, self.partners, self.cross)
         slip = sim.parts.f.get("slip")
         if slip is not None:      # a free-slip wall exerts no shear on either phase
             self.nu_pair = self.nu_pair * (1.0 - slip[sim.pj])
 
     def accel(self, sim, st) -> np.ndarray:
         return viscous_accel(st.g, sim.parts.v, st.vol, self.nu_pair, sim.moment)
+
+
+def liquid_stress(g: PairGeom, v: np.ndarray, vol: np.ndarray, rows: np.ndarray,
+                  mu: float, no_slip: np.ndarray) -> np.ndarray:
+    """The viscous stress ``sigma_a = mu (L_a + L_a^T)`` on the owned ``rows`` (n, d, d), from
+    the corrected velocity gradient ``L_a = D_a M_a^{-1}``,
+    ``D_a = sum_b V_b (u_b - u_a) (x) grad_a W_ab`` over the liquid neighbours and the no-slip
+    wall neighbours (at the wall's velocity; ``no_slip`` per pair), ``M_a`` the Bonet–Lok
+    matrix over the same neighbours: exact for a linear velocity field on any support."""
+    from .. import LIQUID, WALL
+    from .numerics import correction_matrix, inv_small
+    n, dim = g.n_owned, g.rij.shape[1]
+    sel = rows[g.i] & ((g.phj == LIQUID) | ((g.phj == WALL) & no_slip))
+    i = g.i[sel]
+    vg = vol[g.j[sel]][:, None] * g.gradw[sel]
+    du = v[g.j[sel]] - v[i]
+    D = np.stack([np.stack([np.bincount(i, weights=du[:, k] * vg[:, m], minlength=n)
+                            for m in range(dim)], -1) for k in range(dim)], 1)
+    M = correction_matrix(i, g.rij[sel], vg, n)
+    out = np.zeros((n, dim, dim))
+    L = np.einsum("akl,alm->akm", D[rows], inv_small(M[rows]))
+    out[rows] = mu * (L + np.transpose(L, (0, 2, 1)))
+    return out
+
+
+class StressViscosity(Model):
+    """The liquid's viscous force as the divergence of its stress (``[phase.liquid]
+    viscous_form = "stress"``), in the symmetric form of eq. 1's pressure term::
+
+        a_a = (1 / rho_L) sum_b V_b (sigma_a + sigma_b) . grad_a W_ab / m,
+
+    ``sigma`` from :func:`liquid_stress`, ``b`` over the liquid neighbours and the walls (a
+    wall neighbour carries the row's own stress: the stress continued into the wall). A gas
+    neighbour or the ambient beyond a free surface is missing, which this form counts as
+    ``-sigma_a``: the stress vanishes midway, the traction-free interface. Why: in the bulk it
+    is ``mu lap u`` like the ``F_ab`` Laplacian, but the Laplacian of a potential flow is zero,
+    so the Laplacian form damps an oscillating drop or a rising bubble only through the rows
+    its truncated support disturbs (about half the theory's dissipation; docs/validation.md,
+    section 21), while this form dissipates ``sum_a V_a 2 mu e_a : e_a``, the
+    potential flow's ``int 2 mu e : e`` (Lamb 1932, sec. 348)."""
+
+    name = "stress viscosity"
+
+    def __init__(self, nu: float, rho: float) -> None:
+        self.mu, self.rho = nu * rho, rho
+
+    def dt_limits(self, sim, umax: float) -> dict:
+        return {"viscous": 0.125 * sim.h * sim.h * self.rho / self.mu}
+
+    def rebuild(self, sim) -> None:
+        from .. import WALL
+        slip = sim.parts.f.get("slip")
+        wall = sim.phj == WALL
+        self.no_slip = wall & (slip[sim.pj] < 0.5) if slip is not None else wall
+
+    def accel(self, sim, st) -> np.ndarray:
+        from .. import LIQUID, WALL
+        from .numerics import scatter_sum
+        g, parts, n, dim = st.g, sim.parts, sim.parts.n_owned, sim.dim
+        liq = parts.phase[:n] == LIQUID
+        sig = liquid_stress(g, parts.v, st.vol, liq, self.mu, self.no_slip)
+        rows = [sim.exchange(sig[:, k, :]) for k in range(dim)]     # owned + ghost rows
+        full = np.stack(rows, 1)
+        sel = liq[g.i] & ((g.phj == LIQUID) | (g.phj == WALL))
+        i, j = g.i[sel], g.j[sel]
+        sj = np.where((g.phj[sel] == WALL)[:, None, None], full[i], full[j])
+        vg = st.vol[j][:, None] * g.gradw[sel]
+        f = np.einsum("pkl,pl->pk", full[i] + sj, vg)
+        return scatter_sum(i, f, n) / (self.rho * np.reshape(sim.moment, (-1, 1)))
