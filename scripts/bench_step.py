@@ -402,25 +402,35 @@ def parse(argv):
     return args, petsc_args
 
 
+def worker_rows(worker, args, petsc_args):
+    """Run ``worker(args, petsc_args)`` on this rank of an mpirun, aborting the job on an error
+    (a rank left alone would hang its peers). Rank 0 writes the rows to ``--worker-json`` when
+    a driver asked for it. Returns the rows on rank 0 when they are to be reported here, else
+    None (the caller then just exits 0)."""
+    from mpi4py import MPI
+    try:
+        rows = worker(args, petsc_args)
+    except BaseException:
+        import traceback
+        traceback.print_exc()
+        MPI.COMM_WORLD.Abort(1)
+    if MPI.COMM_WORLD.rank != 0:
+        return None
+    if args.worker_json:
+        with open(args.worker_json, "w") as fh:
+            json.dump(rows, fh)
+        return None
+    return rows
+
+
 def main(argv=None) -> int:
     args, petsc_args = parse(sys.argv[1:] if argv is None else argv)
     t0 = time.perf_counter()
     if args.ranks:
         res = driver(args, petsc_args)
     else:
-        from mpi4py import MPI
-        try:
-            rows = worker(args, petsc_args)
-        except BaseException:
-            import traceback
-            traceback.print_exc()
-            MPI.COMM_WORLD.Abort(1)
-        if args.worker_json:
-            if MPI.COMM_WORLD.rank == 0:
-                with open(args.worker_json, "w") as fh:
-                    json.dump(rows, fh)
-            return 0
-        if MPI.COMM_WORLD.rank != 0:
+        rows = worker_rows(worker, args, petsc_args)
+        if rows is None:
             return 0
         res = {"main": rows, "solvers": []}
     print(report(res))

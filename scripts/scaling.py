@@ -47,7 +47,7 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
-from bench_step import md_table     # noqa: E402 (this folder is on sys.path as the script's)
+from bench_step import md_table, worker_rows  # noqa: E402 (this folder is on sys.path)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.normpath(os.path.join(HERE, ".."))
@@ -763,18 +763,8 @@ def main(argv=None) -> int:
     elif args.ranks:
         res = driver(args, petsc_args)
     else:
-        from mpi4py import MPI
-        try:
-            res = worker(args, petsc_args)
-        except BaseException:
-            import traceback
-            traceback.print_exc()
-            MPI.COMM_WORLD.Abort(1)
-        if MPI.COMM_WORLD.rank != 0:
-            return 0
-        if args.worker_json:
-            with open(args.worker_json, "w") as fh:
-                json.dump(res, fh)
+        res = worker_rows(worker, args, petsc_args)
+        if res is None:
             return 0
     print(report(res))
     if args.model:

@@ -16,19 +16,15 @@ The reference is ``cisph_par.rp`` integrated from the run's own ``scene.toml``; 
 that both the run and the reference share is caught there.
 """
 import math
-import os
-import subprocess
-import sys
-import time
 import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
+from test_physics_ci import _Runs
 
 from cisph_par import analysis, config, rp
 
-ROOT = Path(__file__).resolve().parent.parent
 SCENE = "config/circular_collapse_100.toml"
 SETS = ("scene.dx=0.1", "ambient.p1=25.0", "time.t_end=8.5")
 TOL_MIN = 0.03          # issue 16: the first minimum radius and its time within 3% of RP
@@ -37,17 +33,12 @@ TIMEOUT = 300           # the run takes ~16 s on one rank
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("collapse") / "run"
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), OPENBLAS_NUM_THREADS="1",
-               OMP_NUM_THREADS="1")
-    cmd = [sys.executable, "-m", "cisph_par", "run", SCENE, "--out", str(out), "--quiet"]
-    for s in SETS:
-        cmd += ["--set", s]
-    t0 = time.monotonic()
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=TIMEOUT)
-    print(f"collapse run: {time.monotonic() - t0:.1f} s")
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    return out
+    """The coarse run (tests/test_physics_ci.py's runner: it fails on a non-zero exit)."""
+    runs = _Runs(tmp_path_factory.mktemp("collapse"), ["run"], {"run": (SCENE, SETS)}, TIMEOUT)
+    try:
+        yield runs.get("run")
+    finally:
+        runs.close()
 
 
 def series(run: Path) -> np.ndarray:

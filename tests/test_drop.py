@@ -3,21 +3,18 @@ shapes that start it, the theory it is held to, and a coarse run against that th
 
 Theory (``cisph_par.analysis``; docs/validation.md, section 21): a 2D drop of radius ``R``
 oscillates in mode ``n`` at Lamb's ``omega^2 = (n^3 - n) sigma / ((rho_l + rho_g) R^3)``; its
-amplitude decays at ``gamma = 2 n (n - 1) nu / R^2`` (potential flow's dissipation). The SPH
-viscous term (Morris' Laplacian with the support cut at the interface) dissipates
-``mu int |grad u|^2``, half of potential flow's ``2 mu int e:e``, so the method's decay is
-expected near half of ``gamma`` (docs/method.md, "Viscosity"), not at ``gamma``.
+amplitude decays at ``gamma = 2 n (n - 1) nu / R^2`` (potential flow's dissipation). The
+scene's stress form of the liquid's viscosity dissipates that ``2 mu int e:e``; Morris'
+Laplacian alone (the support cut at the interface) dissipates about half of it
+(docs/method.md, "Viscosity").
 """
 import math
-import os
-import subprocess
-import sys
-import time
 import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
+from test_physics_ci import _Runs
 
 from cisph_par import GAS, LIQUID, WALL, analysis, config, scene
 from cisph_par.config import Shape
@@ -186,17 +183,12 @@ TOL_AREA = 0.005        # issue 16: the drop's area within 0.5%
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("drop") / "run"
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"), OPENBLAS_NUM_THREADS="1",
-               OMP_NUM_THREADS="1")
-    cmd = [sys.executable, "-m", "cisph_par", "run", str(SCENE), "--out", str(out), "--quiet"]
-    for s in SETS:
-        cmd += ["--set", s]
-    t0 = time.monotonic()
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=TIMEOUT)
-    print(f"drop run: {time.monotonic() - t0:.1f} s")
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    return out
+    """The coarse run (tests/test_physics_ci.py's runner: it fails on a non-zero exit)."""
+    runs = _Runs(tmp_path_factory.mktemp("drop"), ["run"], {"run": (str(SCENE), SETS)}, TIMEOUT)
+    try:
+        yield runs.get("run")
+    finally:
+        runs.close()
 
 
 def _theory(run: Path) -> dict:

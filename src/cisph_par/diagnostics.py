@@ -230,7 +230,7 @@ def _shape(sim: Simulation, phase: int) -> dict:
     dim = sim.dim
     s1 = sim.comm.allreduce(np.r_[np.sum(vol), vol @ x, vol @ v[:, -1]], MPI.SUM)
     if s1[0] <= 0:
-        return dict.fromkeys(DIAGNOSTICS["rising"][1], float("nan"))
+        return dict.fromkeys(_SHAPE_COLUMNS, float("nan"))
     xc = s1[1:1 + dim] / s1[0]
     d = x - xc
     ixx, iyy = sim.comm.allreduce(np.array([vol @ d[:, 0] ** 2, vol @ d[:, -1] ** 2]), MPI.SUM)

@@ -266,8 +266,9 @@ class Simulation:
         lim = {"dt_max": self.cfg.time.dt_max}
         if umax > 0:
             lim["advective"] = self.cfg.time.cfl * self.h / umax
-        for m in self.models:
-            lim.update(m.dt_limits(self, umax))
+        for m in self.models:      # two models may name the same limit: the tighter holds
+            for key, value in m.dt_limits(self, umax).items():
+                lim[key] = min(value, lim.get(key, math.inf))
         name = min(lim, key=lim.get)
         # land exactly on the next output (or end) time, unless that leaves a sliver
         gap = self.t_stop - self.t

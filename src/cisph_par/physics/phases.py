@@ -117,7 +117,7 @@ def _stress_form(cfg) -> bool:
 def _stress_viscosity(cfg, treatments: dict):
     from .viscosity import StressViscosity
     liq = cfg.phases.get("liquid")
-    return (StressViscosity(liq.nu * (1.0 - STRESS_LAPLACIAN_SHARE), liq.rho)
+    return (StressViscosity(liq.nu * (1.0 - STRESS_LAPLACIAN_SHARE), liq.rho, liq.nu)
             if _stress_form(cfg) else None)
 
 

@@ -124,11 +124,14 @@ class StressViscosity(Model):
 
     name = "stress viscosity"
 
-    def __init__(self, nu: float, rho: float) -> None:
+    def __init__(self, nu: float, rho: float, nu_total: float | None = None) -> None:
+        # nu: this form's share; nu_total: the liquid's whole nu (with the Laplacian's share),
+        # which the viscous time-step limit is of
         self.mu, self.rho = nu * rho, rho
+        self.nu_total = nu if nu_total is None else nu_total
 
     def dt_limits(self, sim, umax: float) -> dict:
-        return {"viscous": 0.125 * sim.h * sim.h * self.rho / self.mu}
+        return {"viscous": 0.125 * sim.h * sim.h / self.nu_total}
 
     def rebuild(self, sim) -> None:
         from .. import WALL
