@@ -31,6 +31,7 @@ SHAPE_KEYS = {
     "polygon": ("file",),
 }
 LATTICES = ("auto", "square", "staggered", "rings")
+RING_SHAPES = ("circle", "annulus", "sphere", "shell")   # "rings": shells in 3D
 WALL_SLIP = ("no-slip", "free-slip")
 
 # The defaults each method gives the keys a scene leaves out. "ci-sph" is the method the
@@ -48,11 +49,12 @@ METHODS = {
 
 
 def auto_lattice(phase: str, shape_type: str, dim: int) -> str:
-    """The lattice ``lattice = "auto"`` picks: concentric rings for a 2D circle or annulus (smooth
-    boundary circles, each point its exact share of the area), staggered for any other gas
+    """The lattice ``lattice = "auto"`` picks: concentric rings for a 2D circle or annulus, and
+    concentric shells for a 3D sphere or shell (smooth boundary circles and spheres, each point
+    its exact share of the area or volume), staggered for any other gas
     shape (a square gas lattice is unstable under the symmetric eq. 1 at h = 1.3 dx), square
     otherwise (the liquid's boundary tables are made on it)."""
-    if dim == 2 and shape_type in ("circle", "annulus"):
+    if shape_type in RING_SHAPES:
         return "rings"
     return "staggered" if phase == "gas" else "square"
 
@@ -372,9 +374,9 @@ def _regions(raw: dict, dim: int, domain: Domain, phases: dict, base: Path,
         t.done()
         if lattice == "auto":
             lattice = auto_lattice(phase, shape.type, dim)
-        if lattice == "rings" and shape.type not in ("circle", "annulus"):
-            raise InputError(f"{path}.lattice: 'rings' fills a 2D circle or annulus only, "
-                             f"not a {shape.type}")
+        if lattice == "rings" and shape.type not in RING_SHAPES:
+            raise InputError(f"{path}.lattice: 'rings' fills a circle, annulus, sphere or shell "
+                             f"only, not a {shape.type}")
         _inside_domain(shape, dim, domain, path, "region")
         out.append(Region(phase, shape, vel, grad, lattice))
     return tuple(out)
@@ -402,9 +404,9 @@ def _walls(raw: dict, dim: int, base: Path, domain: Domain) -> tuple:
         slip = t.take("slip", _str, "no-slip", _one_of(WALL_SLIP))
         vel = t.take("velocity", _vec(dim), None)
         t.done()
-        if lattice == "rings" and shape.type not in ("circle", "annulus"):
-            raise InputError(f"wall[{k}].lattice: 'rings' fills a 2D circle or annulus only, "
-                             f"not a {shape.type}")
+        if lattice == "rings" and shape.type not in RING_SHAPES:
+            raise InputError(f"wall[{k}].lattice: 'rings' fills a circle, annulus, sphere or "
+                             f"shell only, not a {shape.type}")
         _inside_domain(shape, dim, domain, f"wall[{k}]", "wall")
         moving = vel is not None and any(c != 0.0 for c in vel)
         out.append(Wall(shape, "square" if lattice == "auto" else lattice, slip,

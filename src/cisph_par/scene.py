@@ -208,14 +208,52 @@ def rings(center, r_inner: float, r_outer: float, dx: float) -> tuple[np.ndarray
     return np.concatenate(pts), np.concatenate(area)
 
 
+def shells(center, r_inner: float, r_outer: float, dx: float) -> tuple[np.ndarray, np.ndarray]:
+    """Concentric spherical shells filling ``r_inner <= r <= r_outer`` (3D): points, volumes.
+
+    The 3D counterpart of :func:`rings`, with the same radii (:func:`_ring_radii`). Shell ``k``
+    holds ``n_k = round(4 pi r_k^2 / dx^2)`` points on a Fibonacci spiral (Gonzalez 2010):
+    ``z_i = 1 - (2 i + 1) / n_k``, ``phi_i = i phi_g + phi_k``, ``phi_g = pi (3 - sqrt 5)``,
+    which gives every point the same share ``4 pi / n_k`` of the sphere's area (equal-height
+    zones) at a near-uniform spacing ``dx``. Each point carries its shell's exact volume
+    ``4/3 pi ((r_k + dr/2)^3 - (r_k - dr/2)^3) / n_k``, so the volumes add up to the shape's
+    exactly and the boundary spheres are smooth. Why not a lattice: a lattice-filled sphere's
+    staircase puts its interface rows up to ``dx/2`` off the sphere, which the curvature
+    ``2/R`` and the interface rows' densities see (as in 2D). Each shell is turned about the
+    axis by ``phi_k = k phi_g`` and every other one flipped in ``z``, so neighbouring shells'
+    points do not line up along rays.
+    """
+    radii, dr = _ring_radii(r_inner, r_outer, dx)
+    c = np.asarray(center, float)
+    golden = np.pi * (3.0 - np.sqrt(5.0))
+    pts, vol = [], []
+    for k, r in enumerate(radii):
+        lo, hi = max(r - 0.5 * dr, 0.0), r + 0.5 * dr
+        v_shell = 4.0 / 3.0 * np.pi * (hi ** 3 - lo ** 3)
+        if r == 0.0:
+            pts.append(c[None, :])
+            vol.append(np.array([v_shell]))
+            continue
+        n = max(int(round(4.0 * np.pi * r * r / (dx * dx))), 4)
+        i = np.arange(n)
+        z = (1.0 - (2.0 * i + 1.0) / n) * (1 - 2 * (k % 2))
+        rho = np.sqrt(np.maximum(1.0 - z * z, 0.0))
+        phi = (i + k) * golden
+        pts.append(r * np.c_[rho * np.cos(phi), rho * np.sin(phi), z] + c)
+        vol.append(np.full(n, v_shell / n))
+    return np.concatenate(pts), np.concatenate(vol)
+
+
 def _fill_rings(shape: Shape, dim: int, dx: float) -> tuple[np.ndarray, np.ndarray]:
-    if dim != 2 or shape.type not in ("circle", "annulus"):
-        raise InputError(f"lattice = \"rings\": only for a 2D circle or annulus (got a {dim}D "
-                         f"{shape.type})")
-    if shape.type == "circle":
-        pts, area = rings(shape.center, 0.0, shape.radius, dx)
+    layers = {2: ("circle", "annulus", rings), 3: ("sphere", "shell", shells)}
+    if dim not in layers or shape.type not in layers[dim][:2]:
+        raise InputError(f"lattice = \"rings\": only for a 2D circle or annulus or a 3D sphere "
+                         f"or shell (got a {dim}D {shape.type})")
+    fill = layers[dim][2]
+    if shape.type in ("circle", "sphere"):
+        pts, area = fill(shape.center, 0.0, shape.radius, dx)
     else:
-        pts, area = rings(shape.center, shape.r_inner, shape.r_outer, dx)
+        pts, area = fill(shape.center, shape.r_inner, shape.r_outer, dx)
     if shape.amplitude == 0.0:
         return pts, area
     return _perturb_rings(shape, pts, area)
