@@ -51,7 +51,7 @@ import numpy as np
 from .. import LIQUID, WALL
 from . import PairGeom, to_all_rows
 from .model import Model
-from .numerics import correction_matrix, inv_small, unit
+from .numerics import correction_matrix, inv_small, scatter_sum, unit
 
 EPS_FILTER = 0.01   # Morris (2000): normals with |n| <= eps/h are unreliable; dropped
 
@@ -75,8 +75,9 @@ def interface_normal(g: PairGeom, phase: np.ndarray, vol: np.ndarray,
     interface is 1 after the division by the lattice moment ``m``. Walls get 0.
     """
     c = colour(phase)
-    coef = vol[g.j] * (c[g.j] - c[g.i]) * _fluid_pairs(g)
-    n = g.sum(coef[:, None] * g.gradw)
+    p = np.flatnonzero((c[g.j] != c[g.i]) & _fluid_pairs(g))     # the only nonzero terms
+    coef = vol[g.j[p]] * (c[g.j[p]] - c[g.i[p]])
+    n = scatter_sum(g.i[p], coef[:, None] * g.gradw[p], g.n_owned)
     n /= np.reshape(np.asarray(moment, float), (-1, 1)) if np.ndim(moment) else float(moment)
     n[phase[:g.n_owned] == WALL] = 0.0
     return n
@@ -97,19 +98,22 @@ def curvature(g: PairGeom, normal: np.ndarray, vol: np.ndarray, h: float,
     """
     n_own, dim = g.n_owned, g.rij.shape[1]
     nhat, valid = unit(normal, eps / h)       # Morris' filter: |n| > eps / h
-    sel = (valid[g.j] & valid[g.i] & _fluid_pairs(g)).astype(float)
-    dn = (nhat[g.j] - nhat[g.i]) * (sel * vol[g.j])[:, None]
+    # only the pairs of two valid rows enter: the interface band's, a small part of all pairs
+    # in 3D (the others would add zeros)
+    p = np.flatnonzero(valid[g.j] & valid[g.i] & _fluid_pairs(g))
+    i, vj, gradw = g.i[p], vol[g.j[p]], g.gradw[p]
+    dn = (nhat[g.j[p]] - nhat[i]) * vj[:, None]
     kappa = np.zeros(n_own)
     if method == "reproducing":
-        num = g.sum(np.einsum("pk,pk->p", dn, g.gradw))
-        den = g.sum(sel * vol[g.j] * g.r * np.sqrt(np.einsum("pk,pk->p", g.gradw, g.gradw)))
+        num = scatter_sum(i, np.einsum("pk,pk->p", dn, gradw), n_own)
+        den = scatter_sum(i, vj * g.r[p] * np.sqrt(np.einsum("pk,pk->p", gradw, gradw)), n_own)
         ok = valid[:n_own] & (den > 0)
         kappa[ok] = dim * num[ok] / den[ok]
         return kappa
     if method != "matrix":
         raise ValueError(f"curvature: unknown method '{method}'")
-    G = g.sum(np.einsum("pk,pl->pkl", dn, g.gradw).reshape(len(g.i), dim * dim))
-    M = correction_matrix(g.i, g.rij, (sel * vol[g.j])[:, None] * g.gradw, n_own)
+    G = scatter_sum(i, np.einsum("pk,pl->pkl", dn, gradw).reshape(len(p), dim * dim), n_own)
+    M = correction_matrix(i, g.rij[p], vj[:, None] * gradw, n_own)
     G = G.reshape(n_own, dim, dim)
     eig = np.linalg.eigvalsh(M)[:, 0] if n_own else np.zeros(0)
     good = valid[:n_own] & (eig > 0.05 * np.maximum(np.trace(M, axis1=1, axis2=2) / dim, 1e-300))
