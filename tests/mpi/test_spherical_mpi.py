@@ -13,10 +13,13 @@ from cisph_par.integrator import Simulation
 ROOT = Path(__file__).resolve().parents[2]
 COMM = MPI.COMM_WORLD
 STEPS = 12
-SETS = ("scene.dx=0.125", "time.settle=0", "ambient.amplitude=4.0", "ambient.period=2.0")
+# dt_max below the acoustic limit (0.08): a fixed step, so the runs' clocks agree exactly (the
+# limit follows the largest speed, which the ranks' round-off moves in its last digits)
+SETS = ("scene.dx=0.125", "time.settle=0", "ambient.amplitude=4.0", "ambient.period=2.0",
+        "time.dt_max=0.05")
 # The PPE is solved to rtol 1e-8 on different partitions; the summation order of every pair sum
 # differs too (round-off, 1e-16 relative). A pressure difference of 1e-8 of P_B0 = 24 across a
-# spacing changes a step's velocity by dt 1e-8 24 / (rho_L dx) ~ 6e-11 (dt ~ 0.03).
+# spacing changes a step's velocity by dt 1e-8 24 / (rho_L dx) ~ 1e-10 (dt = 0.05).
 TOL_P = 1e-6        # of P_B0
 TOL_V = 1e-8
 TOL_X = 1e-9
