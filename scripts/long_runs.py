@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from cisph_par import GAS, LIQUID, analysis, config, rp
+from cisph_par.errors import CisphError
 from cisph_par.validate import read_series
 
 _CIRCULAR = ("rp_circular", "rp_spherical", "rp_spherical_shell")
@@ -91,7 +92,7 @@ def table(run: Path, period: float | None = None, fields: bool = True) -> str:
     s = read_series(run / "series.csv")
     prob = rp.problem_from_config(cfg)
     if prob is None:
-        raise SystemExit(f"{run}: the scene has no reference")
+        raise ValueError(f"{run}: the scene has no reference")
     T = float(period or cfg.ambient.period)
     t = s["t"]
     t_last = float(np.nanmax(t))
@@ -163,7 +164,11 @@ def main(argv: list) -> int:
     ap.add_argument("--no-fields", action="store_true", help="skip the fields.h5 measures")
     a = ap.parse_args(argv)
     for run in a.runs:
-        print(table(run, a.period, not a.no_fields))
+        try:
+            print(table(run, a.period, not a.no_fields))
+        except (ValueError, CisphError) as exc:      # one line naming the run, exit 2
+            print(f"long_runs.py: {exc}", file=sys.stderr)
+            return 2
         print()
     return 0
 

@@ -15,21 +15,16 @@ incompressible bubble equals the mean velocity, and the largest change of the ga
 """
 from __future__ import annotations
 
-import csv
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from cisph_par.validate import read_series
+
 # Hysing et al. (2009), Table V, the finest grid (h = 1/320), TC1
 REFERENCE = {"u_max": (0.2417, 0.9213), "y_end": (1.0813, 3.0), "circ_min": (0.9013, 1.9041)}
-
-
-def read_series(run: Path) -> dict:
-    """The series columns of a run as float arrays."""
-    with open(run / "series.csv") as f:
-        rows = list(csv.DictReader(f))
-    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+COLUMNS = ("t", "rise_velocity", "centroid_y", "circularity")   # the diagnostic "rising"
 
 
 def smoothed_rate(t: np.ndarray, y: np.ndarray, width: float = 0.05) -> np.ndarray:
@@ -62,7 +57,7 @@ def main(runs: list[str]) -> None:
     print(f"| Hysing TC1, h = 1/320 | {ref['u_max'][0]} ({ref['u_max'][1]}) | | "
           f"{ref['y_end'][0]} | {ref['circ_min'][0]} ({ref['circ_min'][1]}) |")
     for run in runs:
-        b = benchmark(read_series(Path(run)))
+        b = benchmark(read_series(Path(run) / "series.csv", COLUMNS))
 
         def cell(key: str, ref_key: str) -> str:
             v, t = b[key]

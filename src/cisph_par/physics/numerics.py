@@ -24,6 +24,14 @@ def scatter_sum(i: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
                      for k in range(values.shape[1])], axis=1)
 
 
+def scatter_outer(i: np.ndarray, a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
+    """``out[r] = sum of a[p] (x) b[p] over the pairs p with i[p] = r``, (n, d, d): the
+    per-row sums of outer products a gradient or a divergence is made of."""
+    d = a.shape[1]
+    outer = np.einsum("pk,pl->pkl", a, b).reshape(len(i), d * d)
+    return scatter_sum(i, outer, n).reshape(n, d, d)
+
+
 def scatter_reduce(ufunc, i: np.ndarray, values: np.ndarray, n: int, fill: float) -> np.ndarray:
     """``out[a] = ufunc.reduce(values[p] for the pairs p with i[p] = a)``, ``fill`` where a row
     has none; ``i`` must be sorted (pair lists are). A segmented reduce: ``ufunc.at`` is slow."""

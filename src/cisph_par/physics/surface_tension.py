@@ -51,7 +51,7 @@ import numpy as np
 from .. import LIQUID, WALL
 from . import PairGeom, to_all_rows
 from .model import Model
-from .numerics import correction_matrix, inv_small, scatter_sum, unit
+from .numerics import correction_matrix, inv_small, scatter_outer, scatter_sum, unit
 
 EPS_FILTER = 0.01   # Morris (2000): normals with |n| <= eps/h are unreliable; dropped
 
@@ -112,9 +112,8 @@ def curvature(g: PairGeom, normal: np.ndarray, vol: np.ndarray, h: float,
         return kappa
     if method != "matrix":
         raise ValueError(f"curvature: unknown method '{method}'")
-    G = scatter_sum(i, np.einsum("pk,pl->pkl", dn, gradw).reshape(len(p), dim * dim), n_own)
+    G = scatter_outer(i, dn, gradw, n_own)
     M = correction_matrix(i, g.rij[p], vj[:, None] * gradw, n_own)
-    G = G.reshape(n_own, dim, dim)
     eig = np.linalg.eigvalsh(M)[:, 0] if n_own else np.zeros(0)
     good = valid[:n_own] & (eig > 0.05 * np.maximum(np.trace(M, axis1=1, axis2=2) / dim, 1e-300))
     Minv = np.zeros_like(M)

@@ -91,14 +91,12 @@ def liquid_stress(g: PairGeom, v: np.ndarray, vol: np.ndarray, rows: np.ndarray,
     wall neighbours (at the wall's velocity; ``no_slip`` per pair), ``M_a`` the Bonet–Lok
     matrix over the same neighbours: exact for a linear velocity field on any support."""
     from .. import LIQUID, WALL
-    from .numerics import correction_matrix, inv_small
+    from .numerics import correction_matrix, inv_small, scatter_outer
     n, dim = g.n_owned, g.rij.shape[1]
     sel = rows[g.i] & ((g.phj == LIQUID) | ((g.phj == WALL) & no_slip))
     i = g.i[sel]
     vg = vol[g.j[sel]][:, None] * g.gradw[sel]
-    du = v[g.j[sel]] - v[i]
-    D = np.stack([np.stack([np.bincount(i, weights=du[:, k] * vg[:, m], minlength=n)
-                            for m in range(dim)], -1) for k in range(dim)], 1)
+    D = scatter_outer(i, v[g.j[sel]] - v[i], vg, n)
     M = correction_matrix(i, g.rij[sel], vg, n)
     out = np.zeros((n, dim, dim))
     L = np.einsum("akl,alm->akm", D[rows], inv_small(M[rows]))
