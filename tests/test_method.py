@@ -38,6 +38,7 @@ def test_defaults_are_the_validated_method():
     cfg = config.from_dict(minimal())
     s = cfg.solver
     assert (s.boundary, s.interface_row, s.relaxation_time) == ("ghost", "bulk", 1.0)
+    assert s.divergence_time is None         # by dimension: physics.phases.DIVERGENCE_TIME
     assert cfg.surface_tension.model == "jump"
     gas = cfg.phases["gas"]
     assert gas.nu == 1e-2 and gas.calibrate_mass and gas.density_kernel == "quintic"
@@ -51,6 +52,7 @@ def test_paper_preset_is_the_printed_method():
     cfg = config.from_dict(minimal(**{"scene.method": '"paper"'}))
     s = cfg.solver
     assert (s.boundary, s.interface_row, s.relaxation_time) == ("penalty", "seen", np.inf)
+    assert s.divergence_time == 0.0          # the paper's projection: div(u*) at every step
     assert cfg.surface_tension.model == "csf"
     gas = cfg.phases["gas"]
     assert gas.nu == 0.0 and not gas.calibrate_mass and gas.density_kernel == "scene"
@@ -149,3 +151,20 @@ def test_sweep_exits_4_when_a_run_misses_the_tolerance(tmp_path):
                "--set", "time.t_end=1", "--set", "reference.window=[0.0, 1.0]",
                "--set", "reference.tolerance=1e-9"])
     assert rc == 4 and (tmp_path / "sw" / "sweep.md").is_file()
+
+
+def test_divergence_time_is_capped_by_the_relaxation():
+    """By dimension unless set (0 in 2D, 0.1 in 3D), and ``tau_d <= tau / 4``, which keeps the
+    number-density relaxation critically damped or more."""
+    from cisph_par.physics.phases import divergence_time
+    assert divergence_time(config.from_dict(minimal())) == 0.0
+    cube = config.load(ROOT / "config" / "spherical_rp_10.toml")
+    assert divergence_time(cube) == 0.1
+    set_2d = config.from_dict(minimal(**{"solver.divergence_time": "0.1"}))
+    assert divergence_time(set_2d) == 0.1
+    short = config.from_dict(minimal(**{"solver.relaxation_time": "0.2",
+                                        "solver.divergence_time": "0.1"}))
+    assert divergence_time(short) == pytest.approx(0.05)
+    off = config.from_dict(minimal(**{"solver.relaxation_time": "inf",
+                                      "solver.divergence_time": "0.3"}))
+    assert divergence_time(off) == 0.3

@@ -95,3 +95,29 @@ def test_density_relaxation_targets_outflow_where_compressed():
     # about (2 % density excess) / tau
     assert np.allclose(target[:nq], (1 / 0.99 ** 2 - 1) / 2.0, rtol=0.1)
     assert np.allclose(density_relaxation(s0, s0, 2.0), 0.0)
+
+
+def test_the_projection_keeps_a_share_of_the_old_divergence():
+    """With ``memory = (u^n, beta)`` the source is ``div(u*) - beta div(u^n)`` and the target
+    ``(1 - beta)`` of itself: ``beta = 1 - dt/tau_d``, 0 once ``dt >= tau_d``; a row next to
+    a wall keeps none."""
+    from cisph_par.physics.ppe_rows import divergence_memory, memory_rows
+    assert divergence_memory(0.01, 0.1) == pytest.approx(0.9)
+    assert divergence_memory(0.2, 0.1) == 0.0 and divergence_memory(0.01, 0.0) == 0.0
+    x, nq, g, phase = block()
+    n = len(x)
+    rng = np.random.default_rng(3)
+    ustar, v = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+    vol = np.full(n, DX * DX)
+    rows = np.arange(nq)
+    pl = np.flatnonzero(g.i < nq)
+    target = rng.normal(size=nq)
+    args = (g, np.arange(n), vol)
+    tail = (np.zeros(n), 1000.0, 1.0, 0.0, 0.01, rows, pl)
+    beta = memory_rows(g, pl, rows, 0.9)
+    assert np.all(beta == 0.9)                          # no walls in the block
+    kept = assemble_rows(*args, ustar, *tail, target, memory=(v, beta))[3]
+    plain = assemble_rows(*args, ustar - 0.9 * v, *tail, 0.1 * target)[3]
+    assert np.allclose(kept, plain, rtol=1e-12, atol=1e-9)
+    walled = make_geom(g.i, g.j, x, K, H, nq, g.phi, np.where(g.j == g.j[pl[0]], WALL, g.phj))
+    assert memory_rows(walled, pl, rows, 0.9)[g.i[pl[0]]] == 0.0

@@ -53,6 +53,11 @@ def forced():
     return run("spherical_rp_10.toml", t_end), ref
 
 
+def _depth(r: np.ndarray) -> float:
+    """``R(0) - R_min`` over the run."""
+    return float(r[0, 1] - np.min(r[:, 1]))
+
+
 def test_spherical_bubble_is_compressed_as_rayleigh_plesset_says(forced):
     """The forcing's first half period compresses the bubble to its first minimum: its time
     within 3% and its depth ``R(0) - R_min`` within 8% of eq. 8's (measured: +0.8%, -2.8%;
@@ -66,3 +71,14 @@ def test_spherical_bubble_is_compressed_as_rayleigh_plesset_says(forced):
     # the gas follows its isothermal law through it: P_B R^3 is constant
     pr3 = r[:, 2] * r[:, 1] ** 3
     assert np.max(np.abs(pr3 / pr3[0] - 1.0)) < 0.005
+
+
+def test_the_compression_does_not_depend_on_the_step(forced):
+    """The same first minimum at half the step (``time.dt_max = 0.03``, twice the steps): its
+    depth within 2% of the run at its own step. Why: the projection removes ``u^n``'s false
+    divergence over ``solver.divergence_time``, not at every step; removed at every step
+    (``divergence_time = 0``) it took 10% of the depth here, and half of it at ten times the
+    steps (docs/validation.md, section 23.4). Measured: 0.2%."""
+    r, _ = forced
+    half = run("spherical_rp_10.toml", 6.0, ("time.dt_max=0.03",))
+    assert abs(_depth(half) / _depth(r[r[:, 0] <= 6.0]) - 1.0) < 0.02

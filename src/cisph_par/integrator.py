@@ -36,8 +36,8 @@ from .physics import PairGeom, make_geom
 from .physics.ambient import ambient_from_config
 from .physics.boundary import boundary_tables
 from .physics.model import HOOKS, StepState, overrides
-from .physics.phases import build_models, check_pairs
-from .physics.ppe_rows import assemble_rows
+from .physics.phases import build_models, check_pairs, divergence_time
+from .physics.ppe_rows import assemble_rows, divergence_memory, memory_rows
 from .physics.pressure import pressure_accel
 from .scene import build, lattice_constants  # noqa: F401 (lattice_constants: public here too)
 
@@ -86,6 +86,7 @@ class Simulation:
         self.tables = (boundary_tables(self.kernel, self.h, self.dx, self.dim)
                        if cfg.solver.boundary == "ghost" and self.liq is not None else None)
         self.models = build_models(cfg)
+        self.tau_d = divergence_time(cfg)
         self.hooks = {k: [m for m in self.models if overrides(m, k)] for k in HOOKS}
         self.gas_law = next((m for m in self.models if m.name == "gas law"), None)
         # walls are unknowns of the liquid's PPE (physics/walls.py, LiquidWall)
@@ -320,10 +321,13 @@ class Simulation:
         target = None
         for m in self.hooks["target"]:
             target = m.target(self, st)
+        beta = divergence_memory(dt, self.tau_d)
+        memory = ((parts.v, memory_rows(st.g, self.pairs_liq, self.liq_rows, beta))
+                  if beta > 0.0 else None)
         csr = assemble_rows(
             st.g, parts.f["row"], st.vol if st.vol_liq is None else st.vol_liq, ustar, p_known, self.liq.rho, self.lc_liq["g_full"],
             self.p_inf.scalar(st.t + dt), dt, self.liq_rows, self.pairs_liq, target, st.ghost,
-            wall_unknown=self.liquid_wall)
+            wall_unknown=self.liquid_wall, memory=memory)
         x0 = parts.p[:n][liq]
         for m in self.hooks["wall"]:
             m.wall(self, st)

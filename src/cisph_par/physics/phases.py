@@ -181,6 +181,29 @@ def relaxation_time(cfg) -> float:
     return min(tau, GRAVITY_RELAXATION * math.sqrt(h / g)) if g > 0 else tau
 
 
+# The projection's memory (physics/ppe_rows.py, assemble_rows' ``memory``) by dimension when
+# the scene does not set ``[solver] divergence_time``. Why 0 in 2D: there it moved the
+# validated scenes by less than their errors but lowered the coarse drop's frequency from
+# -3.1% to -4.4% of Lamb's; in 3D, without it, the forced sphere lost half its compression at
+# ten times the steps (docs/validation.md, section 23.4).
+DIVERGENCE_TIME = {2: 0.0, 3: 0.1}
+
+
+def divergence_time(cfg) -> float:
+    """``[solver] divergence_time`` (``tau_d``), else :data:`DIVERGENCE_TIME` of the scene's
+    dimension, at most a quarter of the relaxation time ``tau``.
+
+    Why the cap: with the projection's memory the number density relaxes as a damped
+    oscillator, ``e'' + e' / tau_d + e / (tau tau_d) = 0``, damping ratio
+    ``sqrt(tau / tau_d) / 2``; ``tau_d <= tau / 4`` keeps it at least critically damped, so
+    the relaxation does not ring (under gravity ``tau`` is short, :func:`relaxation_time`)."""
+    tau_d = cfg.solver.divergence_time
+    if tau_d is None:
+        tau_d = DIVERGENCE_TIME.get(cfg.scene.dim, 0.0)
+    tau = relaxation_time(cfg)
+    return min(tau_d, 0.25 * tau) if math.isfinite(tau) else tau_d
+
+
 def _relaxation(cfg, treatments: dict):
     from .ppe_rows import Relaxation
     tau = relaxation_time(cfg)

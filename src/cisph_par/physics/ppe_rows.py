@@ -28,7 +28,7 @@ from .model import Model
 def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
                   ustar: np.ndarray, p: np.ndarray, rho_l: float, g_full: float,
                   p_inf: float, dt: float, liq_rows: np.ndarray, pairs_liq: np.ndarray,
-                  target_div=None, ghost=None, wall_unknown: bool = False):
+                  target_div=None, ghost=None, wall_unknown: bool = False, memory=None):
     """Return ``(indptr, cols, vals, rhs)`` for the owned liquid rows ``liq_rows``.
 
     ``target_div`` (per liquid row, optional) is a divergence the new velocity should have
@@ -41,6 +41,20 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     ``ghost`` (a :class:`~.boundary.LiquidBoundary`, optional): ghost-fluid boundary values. A gas
     neighbour's coefficient becomes ``c_ab / theta_ab`` (its value sits at the interface, not at
     the particle) and the penalty weight is the ghost form ``M(d)/d`` next to the free surface.
+
+    ``memory`` (optional, ``(u^n, beta)``, ``beta`` per row from :func:`memory_rows`): the
+    projection keeps that share of ``u^n``'s divergence, so that
+    ``div(u^{n+1}) = beta div(u^n) + (1 - beta) target``: the source is
+    ``div(u*) - beta div(u^n)`` and the target is taken times ``1 - beta``. The physical
+    source ``div(u* - u^n) = dt div(a)`` enters in full; the divergence the velocity already
+    carries is relaxed towards the target at the rate ``1 / tau_d``
+    (:func:`divergence_memory`) instead of removed at every step. Why: the discrete
+    divergence of a smooth incompressible flow is not zero on a disordered packing, and the
+    projection does not map its own output to zero divergence (its Laplacian is not the
+    divergence of its gradient). Removed in full at every step, that false divergence takes
+    a fixed share of the flow per step, however short the step: at ten times the steps a
+    forced sphere reached 0.56 of its first compression instead of 1.1 (docs/validation.md,
+    section 23.4).
 
     ``wall_unknown``: wall neighbours are unknowns (their rows the wall condition,
     :func:`~.walls.wall_rows`, which carries the flux through the wall), in the Laplacian; the
@@ -60,9 +74,12 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
         missing = np.maximum(g_full - geo, 0.0)
     csum = np.bincount(i, weights=c, minlength=n)[liq_rows]
     wpen = -(2.0 / rho_l) * missing
-    du = ustar[i] - ustar[j]
-    div = -np.bincount(i, weights=np.where(liq_j, vol[j] * np.einsum("pk,pk->p", du, gw), 0.0),
-                       minlength=n)[liq_rows]
+    div = _liquid_divergence(ustar, i, j, liq_j, vol, gw, n)[liq_rows]
+    if memory is not None and np.any(memory[1] > 0.0):
+        beta = memory[1]
+        div = div - beta * _liquid_divergence(memory[0], i, j, liq_j, vol, gw, n)[liq_rows]
+        if target_div is not None:
+            target_div = (1.0 - beta) * target_div
     known = np.bincount(i, weights=np.where(unk_j, 0.0, c * p[j]), minlength=n)[liq_rows]
     # A p = b with A = -L:  -(csum + w) p_a + sum_liq c_ab p_b = -div/dt - sum_known c p_b - w P_inf
     if target_div is not None:
@@ -85,6 +102,39 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     cols[offd] = row[j[unk_j]]
     vals[offd] = c[unk_j]
     return indptr, cols, vals, rhs
+
+
+def _liquid_divergence(u: np.ndarray, i: np.ndarray, j: np.ndarray, liq_j: np.ndarray,
+                       vol: np.ndarray, gw: np.ndarray, n: int) -> np.ndarray:
+    """``div(u)_a = -sum_{b liquid} V_b u_ab . grad_a W_ab`` for every owned row."""
+    du = u[i] - u[j]
+    return -np.bincount(i, weights=np.where(liq_j, vol[j] * np.einsum("pk,pk->p", du, gw), 0.0),
+                        minlength=n)
+
+
+def divergence_memory(dt: float, tau_d: float) -> float:
+    """``beta = max(1 - dt / tau_d, 0)`` (0 when ``tau_d = 0``): the fraction of ``div(u^n)`` a
+    projection leaves to later steps, so that the rest is removed at the rate ``1 / tau_d``
+    whatever ``dt`` is (:func:`assemble_rows`' ``memory``)."""
+    return max(1.0 - dt / tau_d, 0.0) if tau_d > 0 else 0.0
+
+
+def memory_rows(g: PairGeom, pairs_liq: np.ndarray, liq_rows: np.ndarray,
+                beta: float) -> np.ndarray:
+    """Per owned liquid row, the share ``beta`` of ``div(u^n)`` the projection keeps
+    (:func:`assemble_rows`' ``memory``): ``beta`` everywhere but in the rows with a wall
+    neighbour, which keep none.
+
+    Why not next to a wall: there the wall condition (:func:`~.walls.wall_rows`) removes the
+    normal velocity at every step through the Neumann data, and the rows' liquid-only
+    divergence is the one-sided sum that pairs with it; kept over ``tau_d`` instead, the
+    liquid next to the back wall of a dam break climbed it (docs/validation.md,
+    section 23.4)."""
+    keep = np.full(len(liq_rows), beta)
+    if beta > 0.0:
+        i = g.i[pairs_liq][g.phj[pairs_liq] == WALL]
+        keep[np.bincount(i, minlength=g.n_owned)[liq_rows] > 0] = 0.0
+    return keep
 
 
 def liquid_number_density(g: PairGeom, w0: float, walls=None) -> np.ndarray:
