@@ -53,7 +53,7 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     projection does not map its own output to zero divergence (its Laplacian is not the
     divergence of its gradient). Removed in full at every step, that false divergence takes
     a fixed share of the flow per step, however short the step: at ten times the steps a
-    forced sphere reached 0.56 of its first compression instead of 1.1 (docs/validation.md,
+    forced sphere reached 0.56 of its first compression instead of all of it (docs/validation.md,
     section 23.4).
 
     ``wall_unknown``: wall neighbours are unknowns (their rows the wall condition,
