@@ -75,8 +75,8 @@ def test_spherical_bubble_is_compressed_as_rayleigh_plesset_says(forced):
 
 def test_the_compression_does_not_depend_on_the_step(forced):
     """The same first minimum at half the step (``time.dt_max = 0.03``, twice the steps): its
-    depth within 2% of the run at its own step. Why: the projection removes ``u^n``'s false
-    divergence over ``solver.divergence_time``, not at every step; removed at every step
+    depth within 2% of the run at its own step. Why: the projection removes the divergence
+    ``u^n`` carries over ``solver.divergence_time``, not at every step; removed at every step
     (``divergence_time = 0``) it took 10% of the depth here, and half of it at ten times the
     steps (docs/validation.md, section 23.4). Measured: 0.2%."""
     r, _ = forced

@@ -48,11 +48,11 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     ``div(u*) - beta div(u^n)`` and the target is taken times ``1 - beta``. The physical
     source ``div(u* - u^n) = dt div(a)`` enters in full; the divergence the velocity already
     carries is relaxed towards the target at the rate ``1 / tau_d``
-    (:func:`divergence_memory`) instead of removed at every step. Why: the discrete
-    divergence of a smooth incompressible flow is not zero on a disordered packing, and the
-    projection does not map its own output to zero divergence (its Laplacian is not the
-    divergence of its gradient). Removed in full at every step, that false divergence takes
-    a fixed share of the flow per step, however short the step: at ten times the steps a
+    (:func:`divergence_memory`) instead of removed at every step. Why: the projection does
+    not map its own output to zero divergence: its Laplacian ``L`` is not the divergence of
+    the gradient ``G`` of eq. 6, so ``u^{n+1}`` keeps ``dt (L - div G) p``, and removing it
+    again changes the velocity by ``G L^-1 (L - div G) p``, whatever ``dt`` is. Removed in
+    full at every step, it takes a fixed share of the flow per step: at ten times the steps a
     forced sphere reached 0.56 of its first compression instead of all of it (docs/validation.md,
     section 23.4).
 
