@@ -39,6 +39,7 @@ def test_defaults_are_the_validated_method():
     s = cfg.solver
     assert (s.boundary, s.interface_row, s.relaxation_time) == ("ghost", "bulk", 1.0)
     assert s.divergence_time is None         # by dimension: physics.phases.DIVERGENCE_TIME
+    assert s.divergence == "plain"           # "corrected" is an option (validation.md 23.5)
     assert cfg.surface_tension.model == "jump"
     gas = cfg.phases["gas"]
     assert gas.nu == 1e-2 and gas.calibrate_mass and gas.density_kernel == "quintic"
@@ -53,6 +54,7 @@ def test_paper_preset_is_the_printed_method():
     s = cfg.solver
     assert (s.boundary, s.interface_row, s.relaxation_time) == ("penalty", "seen", np.inf)
     assert s.divergence_time == 0.0          # the paper's projection: div(u*) at every step
+    assert s.divergence == "plain"           # eq. 3's divergence
     assert cfg.surface_tension.model == "csf"
     gas = cfg.phases["gas"]
     assert gas.nu == 0.0 and not gas.calibrate_mass and gas.density_kernel == "scene"
@@ -151,6 +153,13 @@ def test_sweep_exits_4_when_a_run_misses_the_tolerance(tmp_path):
                "--set", "time.t_end=1", "--set", "reference.window=[0.0, 1.0]",
                "--set", "reference.tolerance=1e-9"])
     assert rc == 4 and (tmp_path / "sw" / "sweep.md").is_file()
+
+
+def test_the_divergence_form_is_checked():
+    assert config.from_dict(minimal(**{"solver.divergence": '"corrected"'})).solver.divergence \
+        == "corrected"
+    with pytest.raises(config.InputError, match="solver.divergence"):
+        config.from_dict(minimal(**{"solver.divergence": '"exact"'}))
 
 
 def test_divergence_time_is_capped_by_the_relaxation():

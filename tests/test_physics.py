@@ -121,3 +121,28 @@ def test_the_projection_keeps_a_share_of_the_old_divergence():
     assert np.allclose(kept, plain, rtol=1e-12, atol=1e-9)
     walled = make_geom(g.i, g.j, x, K, H, nq, g.phi, np.where(g.j == g.j[pl[0]], WALL, g.phj))
     assert memory_rows(walled, pl, rows, 0.9)[g.i[pl[0]]] == 0.0
+
+
+def test_the_corrected_divergence_is_exact_for_linear_flow_where_the_gas_cuts_the_support():
+    """``divergence_correction``: the liquid-only sum times ``m M_a^{-1}`` reads a linear
+    velocity field's divergence (times the lattice moment ``m``, as the plain sum does on a
+    full lattice) in every liquid row, those next to the gas included,
+    where the plain sum reads a divergence-free shear-strain flow as divergent; on a full
+    support the matrix is the identity (the bulk's plain sum is kept)."""
+    from cisph_par.physics.ppe_rows import divergence_correction, projection_source
+    x, nq, g, phase = block(phase_of=lambda x: np.where(x[:, 1] < 0.7, GAS, LIQUID).astype(np.int8))
+    vol = np.full(len(x), DX * DX)
+    m = lattice_constants(K, H, DX, 2, "square")["moment"]
+    rows = np.flatnonzero(phase[:nq] == LIQUID)
+    pl = np.flatnonzero((g.i < nq) & (g.phi == LIQUID))
+    corr = divergence_correction(g, vol, pl, rows, m)
+    cut = np.bincount(g.i[pl][g.phj[pl] == GAS], minlength=nq)[rows] > 0
+    assert cut.any() and (~cut).any()
+    assert np.allclose(corr[rows[~cut]], np.eye(2), atol=1e-9)     # full supports: the plain sum
+    strain = x @ np.array([[0.3, 0.1], [0.2, -0.3]]).T + [1.0, 2.0]     # div = 0
+    plain = projection_source(g, vol, strain, rows, pl)
+    exact = projection_source(g, vol, strain, rows, pl, corrected=corr)
+    assert np.max(np.abs(plain[cut])) > 0.05                        # the false divergence
+    assert np.max(np.abs(exact)) < 1e-9
+    swell = 0.5 * x                          # div = 1, read as m (the plain sum's bulk value)
+    assert np.allclose(projection_source(g, vol, swell, rows, pl, corrected=corr), m)

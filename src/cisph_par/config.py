@@ -40,11 +40,11 @@ WALL_SLIP = ("no-slip", "free-slip")
 # density with the scene's kernel, no relaxation, an inviscid gas, square lattices.
 METHODS = {
     "ci-sph": {"boundary": "ghost", "interface_row": "bulk", "relaxation_time": 1.0,
-               "divergence_time": None,
+               "divergence_time": None, "divergence": "plain",
                "st_model": "jump", "gas_nu": 1e-2, "calibrate_mass": True,
                "density_kernel": "quintic", "lattice": "auto"},
     "paper": {"boundary": "penalty", "interface_row": "seen", "relaxation_time": math.inf,
-              "divergence_time": 0.0,
+              "divergence_time": 0.0, "divergence": "plain",
               "st_model": "csf", "gas_nu": 0.0, "calibrate_mass": False,
               "density_kernel": "scene", "lattice": "square"},
 }
@@ -162,6 +162,8 @@ class Solver:
     divergence_time: Optional[float] = None   # u^n's divergence removed over this time, not
                                          # at every step; None: by dimension
                                          # (physics/phases.py, divergence_time)
+    divergence: str = "plain"            # the PPE's divergence: "plain" or "corrected"
+                                         # (physics/ppe_rows.py, divergence_correction)
     boundary: str = "ghost"              # liquid boundary values: "ghost" or "penalty"
     interface_row: str = "bulk"          # ghost: the gas interface row's pressure replaced
                                          # in what the liquid sees ("seen"), in every use
@@ -486,10 +488,12 @@ def _optional_sections(raw: dict, dim: int, preset: dict) -> dict:
         "max_it": (_int, 1000, _petsc_int),
         "relaxation_time": (_float_or_inf, preset["relaxation_time"], _positive),
         "divergence_time": (_float, preset["divergence_time"], _nonneg),
+        "divergence": (_str, preset["divergence"], _one_of(("plain", "corrected"))),
         "boundary": (_str, preset["boundary"], _one_of(("ghost", "penalty"))),
         "interface_row": (_str, preset["interface_row"], _one_of(("seen", "pressure", "bulk")))})
     solver = solver or Solver(relaxation_time=preset["relaxation_time"],
                               divergence_time=preset["divergence_time"],
+                              divergence=preset["divergence"],
                               boundary=preset["boundary"], interface_row=preset["interface_row"])
     st = _section(raw, "surface_tension", SurfaceTension, {
         "sigma": (_float, ..., _nonneg), "model": (_str, preset["st_model"], _one_of(("csf", "adami", "jump"))),

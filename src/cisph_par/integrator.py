@@ -37,7 +37,8 @@ from .physics.ambient import ambient_from_config
 from .physics.boundary import boundary_tables
 from .physics.model import HOOKS, StepState, overrides
 from .physics.phases import build_models, check_pairs, divergence_time
-from .physics.ppe_rows import assemble_rows, divergence_memory, memory_rows
+from .physics.ppe_rows import (assemble_rows, divergence_correction, divergence_memory,
+                                memory_rows, projection_source)
 from .physics.pressure import pressure_accel
 from .scene import build, lattice_constants  # noqa: F401 (lattice_constants: public here too)
 
@@ -318,16 +319,12 @@ class Simulation:
         p_known = st.p_seen
         if st.jump is not None:         # the liquid sees the gas less the capillary jump
             p_known = p_known - np.where(parts.phase == GAS, st.jump, 0.0)
-        target = None
-        for m in self.hooks["target"]:
-            target = m.target(self, st)
-        beta = divergence_memory(dt, self.tau_d)
-        memory = ((parts.v, memory_rows(st.g, self.pairs_liq, self.liq_rows, beta))
-                  if beta > 0.0 else None)
+        target, memory, corrected = self._source_terms(st)
         csr = assemble_rows(
-            st.g, parts.f["row"], st.vol if st.vol_liq is None else st.vol_liq, ustar, p_known, self.liq.rho, self.lc_liq["g_full"],
+            st.g, parts.f["row"], st.vol if st.vol_liq is None else st.vol_liq, ustar, p_known,
+            self.liq.rho, self.lc_liq["g_full"],
             self.p_inf.scalar(st.t + dt), dt, self.liq_rows, self.pairs_liq, target, st.ghost,
-            wall_unknown=self.liquid_wall, memory=memory)
+            wall_unknown=self.liquid_wall, memory=memory, corrected=corrected)
         x0 = parts.p[:n][liq]
         for m in self.hooks["wall"]:
             m.wall(self, st)
@@ -339,6 +336,33 @@ class Simulation:
                                 self.step_no)
         self.timers["ppe_assembly"] += t1 - t0
         self.timers["ppe_solve"] += time.perf_counter() - t1
+        self._set_pressure(p, st)
+        return its
+
+    def _source_terms(self, st: StepState) -> tuple:
+        """What the PPE's source takes besides ``div(u*)``: the relaxation's target, the
+        projection's memory ``(u^n, beta per row)`` and the divergence's correction matrices
+        (each None when the scene does not use it)."""
+        target = None
+        for m in self.hooks["target"]:
+            target = m.target(self, st)
+        beta = divergence_memory(st.dt, self.tau_d)
+        memory = ((self.parts.v, memory_rows(st.g, self.pairs_liq, self.liq_rows, beta))
+                  if beta > 0.0 else None)
+        corrected = None
+        if self.cfg.solver.divergence == "corrected":
+            # rows next to a wall keep the plain sum, which pairs with the wall's rows
+            skip = (memory_rows(st.g, self.pairs_liq, self.liq_rows, 1.0) == 0.0
+                    if self.liquid_wall else None)
+            vol = st.vol if st.vol_liq is None else st.vol_liq
+            corrected = divergence_correction(st.g, vol, self.pairs_liq, self.liq_rows,
+                                              self.lc_liq["moment"], skip)
+        return target, memory, corrected
+
+    def _set_pressure(self, p: np.ndarray, st: StepState) -> None:
+        """The PPE's solution into the owned liquid (and wall) rows, then to the ghosts."""
+        parts, n = self.parts, self.parts.n_owned
+        liq = parts.phase[:n] == LIQUID
         n_liq = len(self.liq_rows)
         parts.p[:n][liq] = p[:n_liq]
         if st.wall_rows is not None:
@@ -346,7 +370,13 @@ class Simulation:
             self.halo.update(parts, ["p", "p_wl"])
         else:
             self.halo.update(parts, ["p"])
-        return its
+
+    def _pressure_accel(self, st: StepState) -> np.ndarray:
+        """``-grad p / rho`` of every owned particle at this step's pressures (eq. 6)."""
+        parts = self.parts
+        return pressure_accel(st.g, parts.p, parts.rho, st.vol, self.p_inf.scalar(st.t + st.dt),
+                              self.moment, st.jump, st.ghost, st.p_seen,
+                              parts.f["p_wl"] if self.liquid_wall else None, st.vol_liq)
 
     def step(self) -> StepInfo:
         """Advance one time step through the pipeline (module docstring)."""
@@ -368,9 +398,7 @@ class Simulation:
             acc += m.accel(self, st)
         self._run("boundary", st)
         its = self._project(st, acc) if self.liq is not None else 0
-        a = pressure_accel(st.g, parts.p, parts.rho, st.vol, self.p_inf.scalar(self.t + dt),
-                           self.moment, st.jump, st.ghost, st.p_seen,
-                           parts.f["p_wl"] if self.liquid_wall else None, st.vol_liq)
+        a = self._pressure_accel(st)
         gas = ph[:n] == GAS
         parts.v[:n][gas] += dt * (a[gas] + acc[gas])
         liq = ph[:n] == LIQUID

@@ -28,7 +28,8 @@ from .model import Model
 def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
                   ustar: np.ndarray, p: np.ndarray, rho_l: float, g_full: float,
                   p_inf: float, dt: float, liq_rows: np.ndarray, pairs_liq: np.ndarray,
-                  target_div=None, ghost=None, wall_unknown: bool = False, memory=None):
+                  target_div=None, ghost=None, wall_unknown: bool = False, memory=None,
+                  corrected=None):
     """Return ``(indptr, cols, vals, rhs)`` for the owned liquid rows ``liq_rows``.
 
     ``target_div`` (per liquid row, optional) is a divergence the new velocity should have
@@ -61,7 +62,7 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     divergence sums over the liquid only.
     """
     i, j = g.i[pairs_liq], g.j[pairs_liq]
-    F, gw = g.F[pairs_liq], g.gradw[pairs_liq]
+    F = g.F[pairs_liq]
     c = 2.0 * vol[j] * F / rho_l                       # <= 0
     liq_j = g.phj[pairs_liq] == LIQUID
     unk_j = liq_j | (g.phj[pairs_liq] == WALL) if wall_unknown else liq_j
@@ -74,16 +75,9 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
         missing = np.maximum(g_full - geo, 0.0)
     csum = np.bincount(i, weights=c, minlength=n)[liq_rows]
     wpen = -(2.0 / rho_l) * missing
-    div = _liquid_divergence(ustar, i, j, liq_j, vol, gw, n)[liq_rows]
-    if memory is not None and np.any(memory[1] > 0.0):
-        beta = memory[1]
-        div = div - beta * _liquid_divergence(memory[0], i, j, liq_j, vol, gw, n)[liq_rows]
-        if target_div is not None:
-            target_div = (1.0 - beta) * target_div
+    div = projection_source(g, vol, ustar, liq_rows, pairs_liq, target_div, memory, corrected)
     known = np.bincount(i, weights=np.where(unk_j, 0.0, c * p[j]), minlength=n)[liq_rows]
     # A p = b with A = -L:  -(csum + w) p_a + sum_liq c_ab p_b = -div/dt - sum_known c p_b - w P_inf
-    if target_div is not None:
-        div = div - target_div
     rhs = -div / dt - known - wpen * p_inf
     diag = -(csum + wpen)
     # CSR: per row, the diagonal first, then its liquid neighbours
@@ -102,6 +96,61 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     cols[offd] = row[j[unk_j]]
     vals[offd] = c[unk_j]
     return indptr, cols, vals, rhs
+
+
+def projection_source(g: PairGeom, vol: np.ndarray, u: np.ndarray, liq_rows: np.ndarray,
+                      pairs_liq: np.ndarray, target_div=None, memory=None,
+                      corrected=None) -> np.ndarray:
+    """Per owned liquid row, the divergence the projection removes from ``u``:
+    ``div(u) - beta div(u^n) - (1 - beta) target`` (:func:`assemble_rows`' ``memory`` and
+    ``target_div``); of ``u*`` it is the PPE's source, of the projected velocity its defect.
+    ``corrected`` (optional, per owned row ``m M_a^{-1}``, :func:`divergence_correction`):
+    each pair's kernel gradient taken times its row's matrix."""
+    i, j = g.i[pairs_liq], g.j[pairs_liq]
+    liq_j = g.phj[pairs_liq] == LIQUID
+    gw, n = g.gradw[pairs_liq], g.n_owned
+    if corrected is not None:
+        gw = np.einsum("pkl,pl->pk", corrected[i], gw)
+    div = _liquid_divergence(u, i, j, liq_j, vol, gw, n)[liq_rows]
+    if memory is not None and np.any(memory[1] > 0.0):
+        beta = memory[1]
+        div = div - beta * _liquid_divergence(memory[0], i, j, liq_j, vol, gw, n)[liq_rows]
+        if target_div is not None:
+            target_div = (1.0 - beta) * target_div
+    return div if target_div is None else div - target_div
+
+
+def divergence_correction(g: PairGeom, vol: np.ndarray, pairs_liq: np.ndarray,
+                          liq_rows: np.ndarray, moment: float, skip=None) -> np.ndarray:
+    """Per owned row (n, d, d), ``m M_a^{-1}``: ``M_a`` the Bonet–Lok matrix over the row's
+    liquid neighbours (:func:`~.numerics.correction_matrix`), ``m`` the lattice moment, so that
+    on a full lattice it is the identity. Rows not in ``liq_rows``, rows in ``skip`` and rows
+    whose ``det(M_a / m)`` is below 0.01 (a liquid particle with hardly any liquid around it)
+    get the identity: the plain sum.
+
+    Why: the liquid-only divergence ``-sum_b V_b u_ab . grad_a W_ab`` of a divergence-free
+    field that is not uniform (the radial flow round a bubble, ``u ~ 1/r`` in 2D and
+    ``1/r^2`` in 3D) is not zero where the support is cut (at the gas and at the free
+    surface): it reads the flow's gradient times the missing support's first moment. The
+    projection removes that false divergence at every step, a fixed share of the flow per
+    step whatever ``dt`` is. With the matrix the sum reads every linear velocity field's
+    divergence on the neighbours present (Bonet & Lok 1999) as the plain sum reads it on a
+    full lattice, ``m div(u)``, which the pressure gradient's ``1/m`` pairs with. Used with
+    ``[solver] divergence = "corrected"``, an option: the default is the plain sum, which did
+    better at the validated resolutions (docs/validation.md, section 23.5)."""
+    from .numerics import correction_matrix, inv_small
+    i, j = g.i[pairs_liq], g.j[pairs_liq]
+    liq = g.phj[pairs_liq] == LIQUID
+    vg = vol[j[liq]][:, None] * g.gradw[pairs_liq][liq]
+    n, dim = g.n_owned, g.rij.shape[1]
+    M = correction_matrix(i[liq], g.rij[pairs_liq][liq], vg, n)[liq_rows] / moment
+    det = np.linalg.det(M)
+    ok = det > 0.01
+    if skip is not None:
+        ok &= ~skip
+    out = np.broadcast_to(np.eye(dim), (n, dim, dim)).copy()
+    out[liq_rows[ok]] = inv_small(M[ok])
+    return out
 
 
 def _liquid_divergence(u: np.ndarray, i: np.ndarray, j: np.ndarray, liq_j: np.ndarray,
