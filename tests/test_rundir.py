@@ -158,6 +158,21 @@ def test_sweep_refuses_an_existing_sweep_unless_overwrite(tmp_path, capsys):
     assert main(args + ["--overwrite"]) == 0
 
 
+def test_sweep_over_the_courant_number_tabulates_each_run(tmp_path):
+    """``--cfl`` adds one run per Courant number (``time.cfl``), each in its own directory,
+    and the table a row for each, with its steps (the PPE solves) and KSP iterations."""
+    out = tmp_path / "sweep"
+    assert main(["sweep", SCENE, "--dx", "0.2", "--cfl", "0.25,0.5", "--out", str(out),
+                 "--set", "time.t_end=0.1", "--set", "time.output_interval=0.1", "--quiet"]) == 0
+    rows = json.loads((out / "sweep.json").read_text())
+    assert [r["cfl"] for r in rows] == [0.25, 0.5]
+    assert (out / "dx0.2_rtol1e-08_cfl0.25" / "summary.json").is_file()
+    assert rows[0]["steps"] > rows[1]["steps"] > 0          # the larger step takes fewer
+    assert all(r["ksp_its"] > 0 for r in rows)
+    text = (out / "sweep.md").read_text()
+    assert "KSP its/solve" in text and "| 0.5 |" in text
+
+
 # ----------------------------------------------------------------------- 3: the run directory lock
 def test_a_locked_run_directory_is_refused_at_once(tmp_path, capsys):
     out = tmp_path / "run"

@@ -1,6 +1,6 @@
-"""``sweep``: speed against error. The scene at each resolution (and solver tolerance), one run
-directory each, then a table and a plot of wall time against ``e_R`` and ``e_P`` with the
-observed order of convergence between successive resolutions.
+"""``sweep``: speed against error. The scene at each resolution (and solver tolerance, and
+Courant number), one run directory each, then a table and a plot of wall time against ``e_R``
+and ``e_P`` with the observed order of convergence between successive resolutions.
 """
 from __future__ import annotations
 
@@ -26,22 +26,29 @@ def _floats(text: str, name: str) -> list:
 
 
 def _order(rows: list, key: str) -> list:
-    """Observed order ``log(e_i / e_{i+1}) / log(dx_i / dx_{i+1})`` along the resolutions."""
+    """Observed order ``log(e_i / e_{i+1}) / log(dx_i / dx_{i+1})`` along the resolutions (of
+    the same tolerance and Courant number)."""
     out = [float("nan")]
     for a, b in zip(rows, rows[1:]):
         ea, eb = a.get(key), b.get(key)
-        ok = ea and eb and ea > 0 and eb > 0 and a["dx"] != b["dx"]
+        ok = (ea and eb and ea > 0 and eb > 0 and a["dx"] != b["dx"]
+              and (a["rtol"], a.get("cfl")) == (b["rtol"], b.get("cfl")))
         out.append(math.log(ea / eb) / math.log(a["dx"] / b["dx"]) if ok else float("nan"))
     return out
 
 
 def table(rows: list) -> str:
-    """Markdown table of a sweep (rows sorted by tolerance, then coarse to fine)."""
+    """Markdown table of a sweep (rows by tolerance and Courant number, then coarse to fine);
+    every step solves the PPE once, so the steps are the PPE solves."""
     o_r, o_p = _order(rows, "e_R"), _order(rows, "e_P")
-    lines = ["| dx | rtol | particles | steps | wall [s] | particle-steps/s/rank | e_R | order | "
-             "e_P | order |", "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| dx | rtol | cfl | particles | steps (PPE solves) | KSP its/solve | wall [s] | "
+             "particle-steps/s/rank | e_R | order | e_P | order |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r, a, b in zip(rows, o_r, o_p):
-        lines.append(f"| {r['dx']:g} | {r['rtol']:.0e} | {r['particles']} | {r['steps']} | "
+        its = r.get("ksp_its")
+        lines.append(f"| {r['dx']:g} | {r['rtol']:.0e} | {r.get('cfl', float('nan')):g} | "
+                     f"{r['particles']} | {r['steps']} | "
+                     f"{its if its is None else format(its, '.1f')} | "
                      f"{r['wall']:.1f} | {r['rate']:.3g} | {r['e_R']:.4f} | {a:.2f} | "
                      f"{r['e_P']:.4f} | {b:.2f} |")
     return "\n".join(lines)
@@ -66,36 +73,59 @@ def plot(rows: list, path: Path, title: str) -> None:
     os.replace(tmp, path)
 
 
+def _label(dx: float, rtol: float, cfl) -> str:
+    return f"dx = {dx:g}, rtol = {rtol:.0e}" + ("" if cfl is None else f", cfl = {cfl:g}")
+
+
+def _one_run(cfg: config.Config, args, petsc_args: list, comm, out: Path, dx: float,
+             rtol: float, cfl) -> dict | None:
+    """One run of the sweep and its row (None when a signal stopped it)."""
+    from .runner import run
+    sets = list(args.set) + [f"scene.dx={dx!r}", f"solver.rtol={rtol!r}"]
+    name = f"dx{dx:g}_rtol{rtol:.0e}"
+    if cfl is not None:
+        sets.append(f"time.cfl={cfl!r}")
+        name += f"_cfl{cfl:g}"
+    sub = config.load(cfg.source, tuple(sets))
+    run_dir = out / name
+    ns = argparse.Namespace(out=str(run_dir), set=sets, restart=None, quiet=args.quiet,
+                            overwrite=getattr(args, "overwrite", False))
+    if comm.rank == 0:
+        print(f"sweep: {_label(dx, rtol, cfl)} -> {run_dir}", flush=True)
+    rc = run(sub, ns, petsc_args, comm)
+    if getattr(ns, "stopped", False):
+        if comm.rank == 0:
+            print(f"sweep: stopped during {_label(dx, rtol, cfl)}; finished runs are in {out}")
+        return None
+    s = json.loads((run_dir / "summary.json").read_text()) if comm.rank == 0 else {}
+    e = s.get("errors") or {}
+    return {"dx": dx, "rtol": rtol, "cfl": sub.time.cfl, "particles": s.get("particles"),
+            "steps": s.get("steps"), "ksp_its": s.get("ksp_its_mean"),
+            "wall": s.get("wall_time_s", float("nan")),
+            "rate": s.get("particle_steps_per_s_per_rank", float("nan")),
+            "e_R": e.get("e_R_2", float("nan")), "e_P": e.get("e_P_2", float("nan")),
+            "missed": rc == MISSED_REFERENCE}
+
+
 def cmd_sweep(cfg: config.Config, args, petsc_args: list, comm) -> int:
-    """Run the scene at every ``--dx`` (and ``--rtol``); print and write the table and plot.
+    """Run the scene at every ``--dx`` (and ``--rtol``, ``--cfl``); print and write the table
+    and plot.
     Exit status 4 when a run missed the scene's ``reference.tolerance`` (the table is written
     all the same)."""
-    from .runner import run
     dxs = _floats(args.dx, "dx")
     rtols = _floats(args.rtol, "rtol") if args.rtol else [cfg.solver.rtol]
     out = Path(args.out or f"runs/{cfg.scene.name}_sweep")
+    cfls = _floats(args.cfl, "cfl") if getattr(args, "cfl", None) else [None]
     rows, missed = [], []
     for rtol in rtols:
-        for dx in sorted(dxs, reverse=True):
-            sets = list(args.set) + [f"scene.dx={dx!r}", f"solver.rtol={rtol!r}"]
-            sub = config.load(cfg.source, tuple(sets))
-            run_dir = out / f"dx{dx:g}_rtol{rtol:.0e}"
-            ns = argparse.Namespace(out=str(run_dir), set=sets, restart=None, quiet=args.quiet,
-                                    overwrite=getattr(args, "overwrite", False))
-            if comm.rank == 0:
-                print(f"sweep: dx = {dx:g}, rtol = {rtol:.0e} -> {run_dir}", flush=True)
-            if run(sub, ns, petsc_args, comm) == MISSED_REFERENCE:
-                missed.append(f"dx = {dx:g}, rtol = {rtol:.0e}")
-            if getattr(ns, "stopped", False):     # a signal stopped it: no summary to read
-                if comm.rank == 0:
-                    print(f"sweep: stopped during dx = {dx:g}; finished runs are in {out}")
-                return 0
-            s = json.loads((run_dir / "summary.json").read_text()) if comm.rank == 0 else {}
-            e = s.get("errors") or {}
-            rows.append({"dx": dx, "rtol": rtol, "particles": s.get("particles"),
-                         "steps": s.get("steps"), "wall": s.get("wall_time_s", float("nan")),
-                         "rate": s.get("particle_steps_per_s_per_rank", float("nan")),
-                         "e_R": e.get("e_R_2", float("nan")), "e_P": e.get("e_P_2", float("nan"))})
+        for cfl in cfls:
+            for dx in sorted(dxs, reverse=True):
+                row = _one_run(cfg, args, petsc_args, comm, out, dx, rtol, cfl)
+                if row is None:         # a signal stopped it: no summary to read
+                    return 0
+                if row.pop("missed"):
+                    missed.append(_label(dx, rtol, cfl))
+                rows.append(row)
     if comm.rank == 0:
         text = table(rows)
         print(text, flush=True)
