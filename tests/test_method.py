@@ -162,6 +162,20 @@ def test_the_divergence_form_is_checked():
         config.from_dict(minimal(**{"solver.divergence": '"exact"'}))
 
 
+def test_the_acoustic_limit_takes_its_own_courant_number():
+    """``time.acoustic_cfl`` sets the gas's acoustic limit alone, ``cfl h / (c + u_max)``;
+    unset, it is ``time.cfl``."""
+    from types import SimpleNamespace
+    from cisph_par.physics.gas import GasLaw
+    for sets, cfl in (({}, 0.25), ({"time.acoustic_cfl": "0.4"}, 0.4),
+                      ({"time.cfl": "0.1"}, 0.1)):
+        cfg = config.from_dict(minimal(**sets))
+        law = GasLaw(cfg.phases["gas"])
+        sim = SimpleNamespace(cfg=cfg, h=0.13)
+        assert law.dt_limits(sim, 1.0)["acoustic"] == pytest.approx(
+            cfl * 0.13 / (cfg.phases["gas"].c + 1.0))
+
+
 def test_divergence_time_is_capped_by_the_relaxation():
     """By dimension unless set (0 in 2D, 0.1 in 3D), and ``tau_d <= tau / 4``, which keeps the
     number-density relaxation critically damped or more."""

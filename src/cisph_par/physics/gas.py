@@ -54,7 +54,7 @@ def isothermal_pressure(rho: np.ndarray, c: float) -> np.ndarray:
 class GasLaw(Model):
     """The compressible gas: its density (:func:`gas_density`) and eq. 5, ``p = rho c^2``, on
     every owned gas particle, sent to the ghosts; the acoustic time-step limit
-    ``cfl h / (c + |u|_max)``; and the mass calibration that makes a fresh gas start at ``rho``.
+    ``cfl h / (c + |u|_max)`` (``time.acoustic_cfl`` when set, else ``time.cfl``); and the mass calibration that makes a fresh gas start at ``rho``.
 
     The density kernel is the phase's ``density_kernel`` (its support the momentum kernel's
     cut-off, so one pair list serves both), or the scene's kernel (``"scene"``)."""
@@ -76,7 +76,9 @@ class GasLaw(Model):
                                lattice_constants(k, h, sim.dx, sim.dim, sim.gas_lattice)["sigma0"])
 
     def dt_limits(self, sim, umax: float) -> dict:
-        return {"acoustic": sim.cfg.time.cfl * sim.h / (self.c + umax)}
+        t = sim.cfg.time
+        cfl = t.cfl if t.acoustic_cfl is None else t.acoustic_cfl
+        return {"acoustic": cfl * sim.h / (self.c + umax)}
 
     def summed_density(self, sim, g: PairGeom, vol: np.ndarray) -> np.ndarray:
         """:func:`gas_density` with the scene's kernel or the gas's own density kernel."""
