@@ -191,3 +191,22 @@ def test_divergence_time_is_capped_by_the_relaxation():
     off = config.from_dict(minimal(**{"solver.relaxation_time": "inf",
                                       "solver.divergence_time": "0.3"}))
     assert divergence_time(off) == 0.3
+
+
+def test_the_corrected_divergence_reaches_the_projection():
+    """``solver.divergence = "corrected"`` hands the PPE the rows' correction matrices (not the
+    identity next to the gas); ``"plain"`` hands it none."""
+    from cisph_par.physics.model import StepState
+    for form in ("plain", "corrected"):
+        cfg = config.load(ROOT / "config" / "laplace_static.toml",
+                          ("scene.dx=0.2", "time.settle=0.0", f'solver.divergence="{form}"'))
+        sim = Simulation(cfg, MPI.COMM_SELF, [])
+        st = StepState(sim.geom(), 0.01, sim.t)
+        sim._state(st)
+        st.vol = sim.parts.m / sim.parts.rho
+        corrected = sim._source_terms(st)[2]
+        if form == "plain":
+            assert corrected is None
+        else:
+            dev = np.abs(corrected[sim.liq_rows] - np.eye(2)).max(axis=(1, 2))
+            assert dev.max() > 0.05

@@ -146,3 +146,13 @@ def test_the_corrected_divergence_is_exact_for_linear_flow_where_the_gas_cuts_th
     assert np.max(np.abs(exact)) < 1e-9
     swell = 0.5 * x                          # div = 1, read as m (the plain sum's bulk value)
     assert np.allclose(projection_source(g, vol, swell, rows, pl, corrected=corr), m)
+    # a lone row of liquid (no liquid across it): the plain sum, not a blown-up inverse
+    y0 = x[rows[0], 1]
+    thin = np.flatnonzero(np.abs(x[:, 1] - y0) > 0.01)
+    ph = phase.copy()
+    ph[thin] = GAS
+    g1 = make_geom(g.i, g.j, x, K, H, nq, ph[g.i], ph[g.j])
+    rows1 = np.flatnonzero(ph[:nq] == LIQUID)
+    pl1 = np.flatnonzero((g1.i < nq) & (g1.phi == LIQUID))
+    assert len(rows1) and np.allclose(divergence_correction(g1, vol, pl1, rows1, m)[rows1],
+                                      np.eye(2))

@@ -64,7 +64,8 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--dx", required=True, help="comma-separated spacings, e.g. 0.1,0.07,0.05")
     sw.add_argument("--rtol", default=None, help="comma-separated PPE tolerances (default: the scene's)")
     sw.add_argument("--cfl", default=None,
-                    help="comma-separated Courant numbers, time.cfl (default: the scene's)")
+                    help="comma-separated Courant numbers, time.cfl (default: the scene's; "
+                         "a scene's own time.acoustic_cfl stays as it is)")
     sw.add_argument("--out", help="sweep directory (default runs/<scene name>_sweep)")
     sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     sw.add_argument("--overwrite", action="store_true",

@@ -38,7 +38,7 @@ from .physics.boundary import boundary_tables
 from .physics.model import HOOKS, StepState, overrides
 from .physics.phases import build_models, check_pairs, divergence_time
 from .physics.ppe_rows import (assemble_rows, divergence_correction, divergence_memory,
-                                memory_rows, projection_source)
+                                memory_rows)
 from .physics.pressure import pressure_accel
 from .scene import build, lattice_constants  # noqa: F401 (lattice_constants: public here too)
 

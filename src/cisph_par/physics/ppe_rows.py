@@ -125,8 +125,8 @@ def divergence_correction(g: PairGeom, vol: np.ndarray, pairs_liq: np.ndarray,
     """Per owned row (n, d, d), ``m M_a^{-1}``: ``M_a`` the Bonet–Lok matrix over the row's
     liquid neighbours (:func:`~.numerics.correction_matrix`), ``m`` the lattice moment, so that
     on a full lattice it is the identity. Rows not in ``liq_rows``, rows in ``skip`` and rows
-    whose ``det(M_a / m)`` is below 0.01 (a liquid particle with hardly any liquid around it)
-    get the identity: the plain sum.
+    whose ``M_a / m`` has an eigenvalue below 0.1 (a liquid particle with hardly any liquid
+    along some direction) get the identity: the plain sum.
 
     Why: the liquid-only divergence ``-sum_b V_b u_ab . grad_a W_ab`` of a divergence-free
     field that is not uniform (the radial flow round a bubble, ``u ~ 1/r`` in 2D and
@@ -144,8 +144,9 @@ def divergence_correction(g: PairGeom, vol: np.ndarray, pairs_liq: np.ndarray,
     vg = vol[j[liq]][:, None] * g.gradw[pairs_liq][liq]
     n, dim = g.n_owned, g.rij.shape[1]
     M = correction_matrix(i[liq], g.rij[pairs_liq][liq], vg, n)[liq_rows] / moment
-    det = np.linalg.det(M)
-    ok = det > 0.01
+    # a half-space reads 1/2 in every direction; a row with far less liquid along one
+    # direction would have its gradient blown up along it
+    ok = np.linalg.eigvalsh(M)[:, 0] > 0.1 if len(M) else np.zeros(0, bool)
     if skip is not None:
         ok &= ~skip
     out = np.broadcast_to(np.eye(dim), (n, dim, dim)).copy()
