@@ -169,7 +169,9 @@ TIMEOUT = 600           # the run takes ~30 s on one rank of an idle machine
 # section 21, the scene's stress form) measured -3.1% at this spacing over [0, 30] and +1.0%
 # at dx = 0.05 (+0.6% over [0, 60]), the fit over different windows of one run spreads by 1%:
 # 4% bounds the method at this spacing. A fault in the stiffness or the inertia of 8% moves
-# omega by 4%; half the surface tension moves it by 29%.
+# omega by 4%; half the surface tension moves it by 29%. Of the -3.1%, about +1.6% is the
+# relaxation's pull, which depends on the number of steps (docs/validation.md, section 13.8:
+# -4.6% with the relaxation off), so this band also pins the time step.
 TOL_OMEGA = 0.04
 # The decay: the theory's gamma = 2 n (n - 1) nu / R^2 is the small-viscosity limit (the
 # potential flow's dissipation 2 mu int e:e), whose boundary-layer correction here is of order
