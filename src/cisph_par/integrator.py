@@ -38,7 +38,7 @@ from .physics.boundary import boundary_tables
 from .physics.model import HOOKS, StepState, overrides
 from .physics.phases import build_models, check_pairs, divergence_time
 from .physics.ppe_rows import (assemble_rows, divergence_correction, divergence_memory,
-                                memory_rows)
+                                memory_rows, wall_neighbour_rows)
 from .physics.pressure import pressure_accel
 from .scene import build, lattice_constants  # noqa: F401 (lattice_constants: public here too)
 
@@ -352,7 +352,7 @@ class Simulation:
         corrected = None
         if self.cfg.solver.divergence == "corrected":
             # rows next to a wall keep the plain sum, which pairs with the wall's rows
-            skip = (memory_rows(st.g, self.pairs_liq, self.liq_rows, 1.0) == 0.0
+            skip = (wall_neighbour_rows(st.g, self.pairs_liq, self.liq_rows)
                     if self.liquid_wall else None)
             vol = st.vol if st.vol_liq is None else st.vol_liq
             corrected = divergence_correction(st.g, vol, self.pairs_liq, self.liq_rows,

@@ -86,7 +86,8 @@ def polygon_vertices(path: str) -> np.ndarray:
         with contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):
             mesh = meshio.read(path)
     except (Exception, SystemExit) as exc:  # meshio raises many types, and for some files
-        # prints a line and calls sys.exit(1): the user needs the file and the reason
+        # prints a line and ends the interpreter (SystemExit): turned into one InputError,
+        # the user gets the file and the reason
         why = (f"{type(exc).__name__}: {exc}" if not isinstance(exc, SystemExit)
                else (said.getvalue().strip().splitlines() or ["not a mesh meshio reads"])[0])
         raise InputError(f"{path}: cannot read mesh ({why})") from None

@@ -32,7 +32,7 @@ def _order(rows: list, key: str) -> list:
     for a, b in zip(rows, rows[1:]):
         ea, eb = a.get(key), b.get(key)
         ok = (ea and eb and ea > 0 and eb > 0 and a["dx"] != b["dx"]
-              and (a["rtol"], a.get("cfl")) == (b["rtol"], b.get("cfl")))
+              and (a["rtol"], a["cfl"]) == (b["rtol"], b["cfl"]))
         out.append(math.log(ea / eb) / math.log(a["dx"] / b["dx"]) if ok else float("nan"))
     return out
 
@@ -45,10 +45,9 @@ def table(rows: list) -> str:
              "particle-steps/s/rank | e_R | order | e_P | order |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r, a, b in zip(rows, o_r, o_p):
-        its = r.get("ksp_its")
-        lines.append(f"| {r['dx']:g} | {r['rtol']:.0e} | {r.get('cfl', float('nan')):g} | "
-                     f"{r['particles']} | {r['steps']} | "
-                     f"{its if its is None else format(its, '.1f')} | "
+        its = "" if r["ksp_its"] is None else f"{r['ksp_its']:.1f}"
+        lines.append(f"| {r['dx']:g} | {r['rtol']:.0e} | {r['cfl']:g} | "
+                     f"{r['particles']} | {r['steps']} | {its} | "
                      f"{r['wall']:.1f} | {r['rate']:.3g} | {r['e_R']:.4f} | {a:.2f} | "
                      f"{r['e_P']:.4f} | {b:.2f} |")
     return "\n".join(lines)
@@ -115,7 +114,7 @@ def cmd_sweep(cfg: config.Config, args, petsc_args: list, comm) -> int:
     dxs = _floats(args.dx, "dx")
     rtols = _floats(args.rtol, "rtol") if args.rtol else [cfg.solver.rtol]
     out = Path(args.out or f"runs/{cfg.scene.name}_sweep")
-    cfls = _floats(args.cfl, "cfl") if getattr(args, "cfl", None) else [None]
+    cfls = _floats(args.cfl, "cfl") if args.cfl else [None]
     rows, missed = [], []
     for rtol in rtols:
         for cfl in cfls:

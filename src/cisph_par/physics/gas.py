@@ -54,7 +54,8 @@ def isothermal_pressure(rho: np.ndarray, c: float) -> np.ndarray:
 class GasLaw(Model):
     """The compressible gas: its density (:func:`gas_density`) and eq. 5, ``p = rho c^2``, on
     every owned gas particle, sent to the ghosts; the acoustic time-step limit
-    ``cfl h / (c + |u|_max)`` (``time.acoustic_cfl`` when set, else ``time.cfl``); and the mass calibration that makes a fresh gas start at ``rho``.
+    ``cfl h / (c + |u|_max)`` (``time.acoustic_cfl`` when set, else ``time.cfl``); and the
+    mass calibration that makes a fresh gas start at ``rho``.
 
     The density kernel is the phase's ``density_kernel`` (its support the momentum kernel's
     cut-off, so one pair list serves both), or the scene's kernel (``"scene"``)."""

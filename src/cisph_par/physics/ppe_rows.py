@@ -182,9 +182,16 @@ def memory_rows(g: PairGeom, pairs_liq: np.ndarray, liq_rows: np.ndarray,
     section 23.4)."""
     keep = np.full(len(liq_rows), beta)
     if beta > 0.0:
-        i = g.i[pairs_liq][g.phj[pairs_liq] == WALL]
-        keep[np.bincount(i, minlength=g.n_owned)[liq_rows] > 0] = 0.0
+        keep[wall_neighbour_rows(g, pairs_liq, liq_rows)] = 0.0
     return keep
+
+
+def wall_neighbour_rows(g: PairGeom, pairs_liq: np.ndarray, liq_rows: np.ndarray) -> np.ndarray:
+    """Per owned liquid row, whether a wall particle is in its (skin-padded) pair list: the
+    rows whose liquid-only divergence pairs with the wall's rows (:func:`~.walls.wall_rows`),
+    which keep the plain projection (:func:`memory_rows`, :func:`divergence_correction`)."""
+    i = g.i[pairs_liq][g.phj[pairs_liq] == WALL]
+    return np.bincount(i, minlength=g.n_owned)[liq_rows] > 0
 
 
 def liquid_number_density(g: PairGeom, w0: float, walls=None) -> np.ndarray:
