@@ -130,12 +130,13 @@ def reference(tmp_path_factory):
 def test_summary_has_step_timers_output_time_and_ksp_mean(reference):
     s = json.loads((reference / "summary.json").read_text())
     tm = s["timing"]
-    named = ("neighbours", "ppe_assembly", "ppe_solve", "surface_tension", "shifting")
+    named = ("neighbours", "ppe_assembly", "ppe_solve", "surface_tension", "shifting",
+             "gas_substeps")
     assert set(tm) == set(named) | {"rest", "total"}
     # the parts this scene runs take time; the ones it does not run (no surface tension, no
     # shifting in the planar scene) take none
     assert all(tm[k] > 0 for k in ("neighbours", "ppe_assembly", "ppe_solve"))
-    assert tm["surface_tension"] == 0 and tm["shifting"] == 0
+    assert tm["surface_tension"] == 0 and tm["shifting"] == 0 and tm["gas_substeps"] == 0
     # the named parts are parts of the step: together no more than the step's total (a part
     # timed twice, or outside the step, breaks this); "rest" is the remainder
     assert sum(tm[k] for k in named) <= tm["total"] * (1 + 1e-9)

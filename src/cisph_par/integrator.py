@@ -50,6 +50,7 @@ class StepInfo:
     dt: float
     limit: str
     ksp_its: int
+    substeps: int = 1       # the gas's sub-steps in this liquid step (multi-rate)
 
 
 class SettleStopped(Exception):
@@ -89,6 +90,8 @@ class Simulation:
         self.models = build_models(cfg)
         self.tau_d = divergence_time(cfg)
         self.hooks = {k: [m for m in self.models if overrides(m, k)] for k in HOOKS}
+        self.sub_hooks = {k: [m for m in self.hooks[k] if m.substep] for k in ("state", "accel")}
+        self._sub_pattern, self._sub_pairs, self.substeps_done = -1, None, 0
         self.gas_law = next((m for m in self.models if m.name == "gas law"), None)
         # walls are unknowns of the liquid's PPE (physics/walls.py, LiquidWall)
         self.liquid_wall = any(m.name == "liquid wall" for m in self.models)
@@ -104,6 +107,10 @@ class Simulation:
         # scratch fields of :meth:`exchange` (surface tension, shifting, the bulk band)
         parts.add_field("st_vec", np.float64, True)
         parts.add_field("st_scal", np.float64, False)
+        if cfg.time.substeps > 1:     # what the gas's sub-steps hold from the liquid's step
+            parts.add_field("acc_held", np.float64, True)
+            parts.add_field("jump_held", np.float64, False)
+            parts.add_field("p_solved", np.float64, False)
         for m in self.models:
             for name, dtype, vec in m.fields:
                 if name not in parts.f:     # a restart brings a model's own fields
@@ -113,7 +120,7 @@ class Simulation:
         self.t_stop = math.inf          # the runner sets the next output time
         # wall seconds per part of the step, for the step benchmark and summary.json
         self.timers = dict.fromkeys(("neighbours", "ppe_assembly", "ppe_solve", "surface_tension",
-                                     "shifting", "total"), 0.0)
+                                     "shifting", "gas_substeps", "total"), 0.0)
         self.ppe = None
         if self.liq is not None:
             from .ppe import PPESolver
@@ -258,8 +265,12 @@ class Simulation:
 
     # ------------------------------------------------------------------ time step
     def time_step(self) -> tuple:
-        """``dt`` from the models' limits (acoustic, viscous, body force, capillary), the
-        advective limit and ``dt_max``, and the name of the one that binds."""
+        """``(dt, limit, k)``: ``dt`` from the models' limits (acoustic, viscous, body force,
+        capillary), the advective limit and ``dt_max``, the name of the one that binds, and
+        the gas sub-steps ``k`` per liquid step (multi-rate, ``time.substeps``): when the
+        acoustic limit binds, the liquid steps ``k dt``, ``k`` the most whole acoustic steps
+        within the liquid's own limits. The step lands exactly on the next output (or end)
+        time, unless that leaves a sliver."""
         from mpi4py import MPI
         n = self.parts.n_owned
         v = self.parts.v[:n]      # moving walls count: the liquid's speed relative to them
@@ -272,11 +283,17 @@ class Simulation:
             for key, value in m.dt_limits(self, umax).items():
                 lim[key] = min(value, lim.get(key, math.inf))
         name = min(lim, key=lim.get)
-        # land exactly on the next output (or end) time, unless that leaves a sliver
+        dt, k = lim[name], 1
+        kmax = self.cfg.time.substeps
+        if kmax > 1 and name == "acoustic" and not self.settling and self.liq is not None:
+            liquid = min(v for key, v in lim.items() if key != "acoustic")
+            k = int(min(kmax, math.floor(liquid / dt * (1 + 1e-12))))
         gap = self.t_stop - self.t
-        if 0 < gap <= 1.5 * lim[name]:
-            return (gap if gap <= lim[name] else 0.5 * gap), name
-        return lim[name], name
+        if 0 < gap <= 1.5 * k * dt:
+            whole = gap if gap <= k * dt else 0.5 * gap
+            k = max(1, math.ceil(whole / dt * (1 - 1e-12)))
+            dt = whole / k
+        return dt, name, k
 
     # ------------------------------------------------------------------ the step
     def geom(self) -> PairGeom:
@@ -379,14 +396,16 @@ class Simulation:
                               parts.f["p_wl"] if self.liquid_wall else None, st.vol_liq)
 
     def step(self) -> StepInfo:
-        """Advance one time step through the pipeline (module docstring)."""
+        """Advance one liquid step through the pipeline (module docstring); with ``k > 1`` gas
+        sub-steps (:meth:`time_step`), the gas's first sub-step is this one's and the other
+        ``k - 1`` follow (:meth:`_gas_substep`)."""
         t_start = time.perf_counter()
         parts = self.parts
-        dt, limit = self.time_step()
+        dt, limit, k = self.time_step()
         if dt < self.cfg.time.dt_min:
             raise UnstableRun(f"time step {dt:.3g} below the floor {self.cfg.time.dt_min:g} "
                               f"({limit} limit) at step {self.step_no}, t = {self.t:.6g}")
-        st = StepState(self.geom(), dt, self.t)
+        st = StepState(self.geom(), k * dt, self.t)
         t_geom = time.perf_counter() - t_start
         self._state(st)
         st.vol = parts.m / parts.rho     # after the gas density: one set of volumes per step
@@ -395,7 +414,10 @@ class Simulation:
         ph = parts.phase
         acc = np.zeros((n, self.dim))   # non-pressure forces from u^n, gas and liquid alike
         for m in self.hooks["accel"]:
-            acc += m.accel(self, st)
+            a_m = m.accel(self, st)
+            acc += a_m
+            if k > 1 and not m.substep:         # held through the gas's sub-steps
+                parts.f["acc_held"][:n] += a_m
         self._run("boundary", st)
         its = self._project(st, acc) if self.liq is not None else 0
         a = self._pressure_accel(st)
@@ -403,7 +425,7 @@ class Simulation:
         parts.v[:n][gas] += dt * (a[gas] + acc[gas])
         liq = ph[:n] == LIQUID
         if not self.settling:
-            parts.v[:n][liq] = parts.f["ustar"][:n][liq] + dt * a[liq]
+            parts.v[:n][liq] = parts.f["ustar"][:n][liq] + st.dt * a[liq]
         # walls move at their prescribed velocity (0 for a fixed wall); nothing moves but the
         # gas while it settles
         moving = ~((liq | (ph[:n] == WALL)) & self.settling)
@@ -411,12 +433,78 @@ class Simulation:
         for m in self.hooks["after"]:
             m.after(self, st)
         self.t += dt
-        self.step_no += 1
         t_nb = time.perf_counter()
         self._after_step()
         self.timers["neighbours"] += t_geom + time.perf_counter() - t_nb
+        if k > 1:
+            t_sub = time.perf_counter()
+            self._substeps(dt, k - 1, st.jump)
+            self.timers["gas_substeps"] += time.perf_counter() - t_sub
+        self.step_no += 1
         self.timers["total"] += time.perf_counter() - t_start
-        return StepInfo(dt, limit, its)
+        return StepInfo(k * dt, limit, its, k)
+
+    def _substeps(self, dt: float, count: int, jump) -> None:
+        """``count`` gas sub-steps of ``dt`` after a liquid step (multi-rate stepping).
+
+        The liquid moves on at its new velocity and keeps its pressure (the wall pressures the
+        liquid solved for too); the gas steps as in :meth:`step`, over the pairs of its own and
+        the walls' rows, with the models marked ``substep`` (its law, the interface row, the
+        walls it sees, viscosity, gravity) evaluated again and the others' accelerations
+        (surface tension) and the capillary ``jump`` held from the liquid's step. Why: the
+        liquid's limits allow steps 10-100 times the gas's acoustic one, and the PPE is most
+        of a step's cost; at a density ratio of 10 or more the liquid barely moves during the
+        gas's acoustic time (docs/method.md, "Time step")."""
+        parts = self.parts
+        held = ["p_solved"] + (["jump_held"] if jump is not None else [])
+        parts.f["p_solved"][:] = parts.p          # carried in fields, so a rebuild keeps them
+        if jump is not None:
+            parts.f["jump_held"][:] = jump
+        for _ in range(count):
+            n = parts.n_owned
+            if self._sub_pattern != self.pattern:       # the pair list was rebuilt
+                self._sub_pattern = self.pattern
+                self._sub_pairs = np.flatnonzero((self.phi != LIQUID) | (self.phj == GAS))
+                self.halo.update(parts, held)
+            sel = self._sub_pairs
+            g = make_geom(self.pi[sel], self.pj[sel], parts.x, self.kernel, self.h, n,
+                          self.phi[sel], self.phj[sel])
+            g.sub = sel
+            st = StepState(g, dt, self.t)
+            for m in self.sub_hooks["state"]:
+                m.state(self, st)
+                if "state" in m.sends:
+                    self.halo.update(parts, list(m.sends["state"]))
+            vol = parts.m / parts.rho
+            st.vol = vol
+            acc = parts.f["acc_held"][:n].copy()
+            for m in self.sub_hooks["accel"]:
+                acc += m.accel(self, st)
+            a = pressure_accel(g, self._liquid_follows(g), parts.rho, vol,
+                               self.p_inf.scalar(self.t + dt), self.moment,
+                               parts.f["jump_held"] if jump is not None else None)
+            gas = parts.phase[:n] == GAS
+            parts.v[:n][gas] += dt * (a[gas] + acc[gas])
+            parts.x[:n] += dt * parts.v[:n]
+            self.t += dt
+            self.substeps_done += 1
+            self._after_step()
+        parts.f["acc_held"][:] = 0.0
+
+    def _liquid_follows(self, g) -> np.ndarray:
+        """The pressures the gas sees in a sub-step (owned + ghost rows): its own, the walls',
+        and the liquid's from its PPE solve, each liquid row next to the gas moved by the
+        Shepard average of its gas neighbours' change since that solve. Why: the interface
+        holds the pressure balance the solve gave it, as an incompressible liquid would at
+        once; held as solved, the liquid is a fixed pressure to the gas, which does not push
+        back on a gas row pressing into it."""
+        parts, n = self.parts, self.parts.n_owned
+        lg = g.pairs(LIQUID, GAS)
+        dp = parts.p - parts.f["p_solved"]
+        num = g.sum(np.where(lg, g.w * dp[g.j], 0.0))
+        den = g.sum(np.where(lg, g.w, 0.0))
+        p = parts.p[:n] + np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+        return self.exchange(p)
 
     def timing(self) -> dict:
         """Seconds spent so far in each part of the step (this rank), ``rest`` included."""

@@ -26,6 +26,7 @@ class PairGeom:
     n_owned: int
     phi: np.ndarray = None   # phase of i and of j per pair (fixed between neighbour rebuilds)
     phj: np.ndarray = None
+    sub: np.ndarray = None   # the pairs' indices in the full list, when this is a subset of it
     _masks: dict = field(default_factory=dict, repr=False)
 
     def pairs(self, a: int | None = None, b: int | None = None) -> np.ndarray:

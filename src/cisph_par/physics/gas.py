@@ -61,6 +61,7 @@ class GasLaw(Model):
     cut-off, so one pair list serves both), or the scene's kernel (``"scene"``)."""
 
     name = "gas law"
+    substep = True
     sends = {"state": ("rho", "p")}
 
     def __init__(self, phase) -> None:

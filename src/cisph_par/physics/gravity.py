@@ -14,6 +14,7 @@ class Gravity(Model):
     ``cfl^2 h / 2`` in one step)."""
 
     name = "gravity"
+    substep = True
 
     def __init__(self, g) -> None:
         self.g = np.asarray(g, dtype=float)

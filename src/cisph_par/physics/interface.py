@@ -38,6 +38,7 @@ class PressureRow(SeenRow):
     "The interface row and the bulk band")."""
 
     name = "interface row (pressure)"
+    substep = True
     sends = {"state": ("p",), "boundary": ("p_seen",)}
 
     def state(self, sim, st) -> None:

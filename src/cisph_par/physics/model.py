@@ -64,6 +64,9 @@ class Model:
     #: hook -> the fields the model writes there and the ghosts need: the pipeline sends
     #: them through the halo right after that hook
     sends: dict = {}
+    #: the model's ``state`` and ``accel`` run again in every gas sub-step (they act on the
+    #: gas or on the walls it sees); a model without it is held over the liquid's step
+    substep: bool = False
 
     def setup(self, sim: "Simulation") -> None:
         """Once, before the first neighbour build: constants and fields."""

@@ -64,6 +64,7 @@ class Viscosity(Model):
     interface_viscosity``)."""
 
     name = "viscosity"
+    substep = True
 
     def __init__(self, partners: dict, cross: dict | None = None) -> None:
         self.partners, self.cross = partners, cross or {}
@@ -80,7 +81,8 @@ class Viscosity(Model):
             self.nu_pair = self.nu_pair * (1.0 - slip[sim.pj])
 
     def accel(self, sim, st) -> np.ndarray:
-        return viscous_accel(st.g, sim.parts.v, st.vol, self.nu_pair, sim.moment)
+        nu = self.nu_pair if st.g.sub is None else self.nu_pair[st.g.sub]
+        return viscous_accel(st.g, sim.parts.v, st.vol, nu, sim.moment)
 
 
 def liquid_stress(g: PairGeom, v: np.ndarray, vol: np.ndarray, rows: np.ndarray,

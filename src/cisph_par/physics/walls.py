@@ -42,6 +42,7 @@ class WallPressure(Model):
     hydrostatic pressure in the wall."""
 
     name = "wall pressure"
+    substep = True
     sends = {"state": ("p",)}
 
     def state(self, sim, st) -> None:
