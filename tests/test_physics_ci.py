@@ -52,6 +52,11 @@ RUNS = {
     # (~4.5 min), over the budget of `make test`
     "ringdown_10": ("config/planar_ringdown_10.toml",
                     ("time.t_end=180", "reference.window=[0.0, 180.0]")),
+    # multi-rate stepping (time.substeps): the gas sub-steps within the liquid's step; about
+    # 35 s and 12 s on one rank (the single-rate runs: 105 s, and 65 s for the circular one)
+    "planar_1000_multirate": ("config/planar_rp_1000.toml", ("time.substeps=64",)),
+    "circular_1000_multirate": ("config/circular_rp_1000.toml",
+                                ("scene.dx=0.1", "time.t_end=30", "time.substeps=64")),
 }
 TIMEOUT = 900           # per run, seconds: a hung run fails the test instead of CI
 
@@ -260,6 +265,30 @@ def test_planar_1000_follows_planar_rp(run_planar_1000):
     check_against_theory(run_planar_1000, TOL_PLANAR, 70.0)
     check_ambient(run_planar_1000)
     check_drift(run_planar_1000, TOL_DRIFT["planar"])
+
+
+def check_multirate(run: Path) -> None:
+    """The run took sub-steps: at least five gas steps per PPE solve."""
+    s = json.loads((run / "summary.json").read_text())
+    print(f"{run.name}: {s['steps']} PPE solves, {s['gas_substeps']} gas sub-steps")
+    assert s["gas_substeps"] >= 4 * s["steps"] > 0
+
+
+def test_planar_1000_with_gas_substeps_follows_planar_rp(run_planar_1000_multirate):
+    """Multi-rate stepping on the paper's planar bubble: the same theory and band as the
+    single-rate run, with a fifth of its PPE solves or fewer."""
+    check_multirate(run_planar_1000_multirate)
+    check_against_theory(run_planar_1000_multirate, TOL_PLANAR, 70.0)
+    check_drift(run_planar_1000_multirate, TOL_DRIFT["planar"])
+
+
+def test_circular_1000_with_gas_substeps_follows_circular_rp(run_circular_1000_multirate):
+    """Multi-rate stepping on the circular bubble at 1000:1 (dx 0.1, the first period), with
+    surface tension: the liquid's pressure next to the gas follows the gas through the
+    sub-steps, without which the ring packing's mode grows from the first maximum radius."""
+    check_multirate(run_circular_1000_multirate)
+    check_against_theory(run_circular_1000_multirate, TOL_CIRCULAR, 30.0)
+    check_drift(run_circular_1000_multirate, TOL_DRIFT["circular"])
 
 
 def test_planar_under_gravity_follows_planar_rp_with_its_weight(run_planar_gravity_1000):

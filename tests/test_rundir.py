@@ -160,17 +160,35 @@ def test_sweep_refuses_an_existing_sweep_unless_overwrite(tmp_path, capsys):
 
 def test_sweep_over_the_courant_number_tabulates_each_run(tmp_path):
     """``--cfl`` adds one run per Courant number (``time.cfl``), each in its own directory,
-    and the table a row for each, with its steps (the PPE solves) and KSP iterations."""
+    and the table a row for each, with its steps (the PPE solves) and KSP iterations
+    (single-rate here: with sub-steps the liquid's own limits, not ``cfl``, set its step)."""
     out = tmp_path / "sweep"
     assert main(["sweep", SCENE, "--dx", "0.2", "--cfl", "0.25,0.5", "--out", str(out),
-                 "--set", "time.t_end=0.1", "--set", "time.output_interval=0.1", "--quiet"]) == 0
+                 "--set", "time.t_end=0.1", "--set", "time.output_interval=0.1",
+                 "--set", "time.substeps=1", "--quiet"]) == 0
     rows = json.loads((out / "sweep.json").read_text())
     assert [r["cfl"] for r in rows] == [0.25, 0.5]
-    assert (out / "dx0.2_rtol1e-08_cfl0.25" / "summary.json").is_file()
+    assert (out / "dx0.2_cfl0.25" / "summary.json").is_file()
     assert rows[0]["steps"] > rows[1]["steps"] > 0          # the larger step takes fewer
     assert all(r["ksp_its"] > 0 for r in rows)
     text = (out / "sweep.md").read_text()
     assert "KSP its/solve" in text and "| 0.5 |" in text
+
+
+def test_sweep_over_the_substeps_counts_liquid_and_gas_steps(tmp_path):
+    """``--substeps`` adds one run per cap on the gas's sub-steps: more sub-steps, fewer PPE
+    solves for about the same number of gas steps."""
+    out = tmp_path / "sweep"
+    assert main(["sweep", SCENE, "--dx", "0.2", "--substeps", "1,4", "--out", str(out),
+                 "--set", "time.t_end=0.6", "--set", "time.output_interval=0.6",
+                 "--quiet"]) == 0
+    one, four = json.loads((out / "sweep.json").read_text())
+    assert (one["substeps"], four["substeps"]) == (1, 4)
+    assert one["gas_steps"] == one["steps"] and four["gas_steps"] > four["steps"]
+    assert 3.5 * four["steps"] <= one["steps"] <= 4.5 * four["steps"] + 1
+    assert abs(four["gas_steps"] / one["gas_steps"] - 1) < 0.1
+    assert (out / "dx0.2_substeps4" / "summary.json").is_file()
+    assert "gas steps" in (out / "sweep.md").read_text()
 
 
 # ----------------------------------------------------------------------- 3: the run directory lock

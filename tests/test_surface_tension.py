@@ -149,8 +149,8 @@ def test_ghost_rows_need_an_exchange():
 def test_capillary_dt():
     h, s = 0.065, 1.0
     assert st.capillary_dt(h, s, 1000.0, 100.0) == pytest.approx(
-        0.25 * math.sqrt(1100.0 * h ** 3 / (2 * math.pi)), rel=1e-14)
-    assert st.capillary_dt(h, s, 1000.0, 1.0) == pytest.approx(0.0522922, rel=1e-6)
+        0.125 * math.sqrt(1100.0 * h ** 3 / (2 * math.pi)), rel=1e-14)
+    assert st.capillary_dt(h, s, 1000.0, 1.0) == pytest.approx(0.0261461, rel=1e-6)
     assert st.capillary_dt(h, 0.0, 1000.0, 1.0) == math.inf
 
 

@@ -66,6 +66,9 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--cfl", default=None,
                     help="comma-separated Courant numbers, time.cfl (default: the scene's; "
                          "a scene's own time.acoustic_cfl stays as it is)")
+    sw.add_argument("--substeps", default=None,
+                    help="comma-separated caps on the gas's sub-steps per liquid step, "
+                         "time.substeps (default: the scene's)")
     sw.add_argument("--out", help="sweep directory (default runs/<scene name>_sweep)")
     sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     sw.add_argument("--overwrite", action="store_true",

@@ -433,6 +433,7 @@ class Simulation:
         for m in self.hooks["after"]:
             m.after(self, st)
         self.t += dt
+        self.step_no += 1
         t_nb = time.perf_counter()
         self._after_step()
         self.timers["neighbours"] += t_geom + time.perf_counter() - t_nb
@@ -440,7 +441,6 @@ class Simulation:
             t_sub = time.perf_counter()
             self._substeps(dt, k - 1, st.jump)
             self.timers["gas_substeps"] += time.perf_counter() - t_sub
-        self.step_no += 1
         self.timers["total"] += time.perf_counter() - t_start
         return StepInfo(k * dt, limit, its, k)
 

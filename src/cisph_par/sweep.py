@@ -1,5 +1,5 @@
-"""``sweep``: speed against error. The scene at each resolution (and solver tolerance, and
-Courant number), one run directory each, then a table and a plot of wall time against ``e_R``
+"""``sweep``: speed against error. The scene at each resolution (and solver tolerance,
+Courant number and gas sub-steps), one run directory each, then a table and a plot of wall time against ``e_R``
 and ``e_P`` with the observed order of convergence between successive resolutions.
 """
 from __future__ import annotations
@@ -25,29 +25,43 @@ def _floats(text: str, name: str) -> list:
     return vals
 
 
+# the sweep's axes besides dx: option -> (scene key, parser, how a row prints it)
+AXES = {"rtol": ("solver.rtol", float, "{:.0e}"), "cfl": ("time.cfl", float, "{:g}"),
+        "substeps": ("time.substeps", int, "{:d}")}
+
+
+def _ints(text: str, name: str) -> list:
+    vals = _floats(text, name)
+    if any(v != int(v) for v in vals):
+        raise InputError(f"--{name}: values must be whole numbers, got '{text}'")
+    return [int(v) for v in vals]
+
+
 def _order(rows: list, key: str) -> list:
     """Observed order ``log(e_i / e_{i+1}) / log(dx_i / dx_{i+1})`` along the resolutions (of
-    the same tolerance and Courant number)."""
+    the same tolerance, Courant number and sub-steps)."""
     out = [float("nan")]
     for a, b in zip(rows, rows[1:]):
         ea, eb = a.get(key), b.get(key)
         ok = (ea and eb and ea > 0 and eb > 0 and a["dx"] != b["dx"]
-              and (a["rtol"], a["cfl"]) == (b["rtol"], b["cfl"]))
+              and all(a[k] == b[k] for k in AXES))
         out.append(math.log(ea / eb) / math.log(a["dx"] / b["dx"]) if ok else float("nan"))
     return out
 
 
 def table(rows: list) -> str:
-    """Markdown table of a sweep (rows by tolerance and Courant number, then coarse to fine);
-    every step solves the PPE once, so the steps are the PPE solves."""
+    """Markdown table of a sweep (rows by tolerance, Courant number and sub-steps, then coarse
+    to fine): the steps are the liquid's (one PPE solve each), the gas steps are its
+    sub-steps added (``time.substeps``, the most per liquid step)."""
     o_r, o_p = _order(rows, "e_R"), _order(rows, "e_P")
-    lines = ["| dx | rtol | cfl | particles | steps (PPE solves) | KSP its/solve | wall [s] | "
-             "particle-steps/s/rank | e_R | order | e_P | order |",
-             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| dx | rtol | cfl | substeps | particles | steps (PPE solves) | gas steps | "
+             "KSP its/solve | wall [s] | particle-steps/s/rank | e_R | order | e_P | order |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r, a, b in zip(rows, o_r, o_p):
         its = "" if r["ksp_its"] is None else f"{r['ksp_its']:.1f}"
-        lines.append(f"| {r['dx']:g} | {r['rtol']:.0e} | {r['cfl']:g} | "
-                     f"{r['particles']} | {r['steps']} | {its} | "
+        axes = " | ".join(fmt.format(r[k]) for k, (_, _, fmt) in AXES.items())
+        lines.append(f"| {r['dx']:g} | {axes} | {r['particles']} | {r['steps']} | "
+                     f"{r['gas_steps']} | {its} | "
                      f"{r['wall']:.1f} | {r['rate']:.3g} | {r['e_R']:.4f} | {a:.2f} | "
                      f"{r['e_P']:.4f} | {b:.2f} |")
     return "\n".join(lines)
@@ -72,34 +86,39 @@ def plot(rows: list, path: Path, title: str) -> None:
     os.replace(tmp, path)
 
 
-def _label(dx: float, rtol: float, cfl) -> str:
-    return f"dx = {dx:g}, rtol = {rtol:.0e}" + ("" if cfl is None else f", cfl = {cfl:g}")
+def _label(dx: float, axes: dict) -> str:
+    return ", ".join([f"dx = {dx:g}"] + [f"{k} = {AXES[k][2].format(v)}" for k, v in axes.items()
+                                         if v is not None])
 
 
 def _one_run(cfg: config.Config, args, petsc_args: list, comm, out: Path, dx: float,
-             rtol: float, cfl) -> dict | None:
-    """One run of the sweep and its row (None when a signal stopped it)."""
+             axes: dict) -> dict | None:
+    """One run of the sweep and its row (None when a signal stopped it); ``axes`` maps each
+    of :data:`AXES` to its value here (None: the scene's)."""
     from .runner import run
-    sets = list(args.set) + [f"scene.dx={dx!r}", f"solver.rtol={rtol!r}"]
-    name = f"dx{dx:g}_rtol{rtol:.0e}"
-    if cfl is not None:
-        sets.append(f"time.cfl={cfl!r}")
-        name += f"_cfl{cfl:g}"
+    sets = list(args.set) + [f"scene.dx={dx!r}"]
+    name = f"dx{dx:g}"
+    for k, v in axes.items():
+        if v is not None:
+            sets.append(f"{AXES[k][0]}={v!r}")
+            name += f"_{k}{AXES[k][2].format(v)}"
     sub = config.load(cfg.source, tuple(sets))
     run_dir = out / name
     ns = argparse.Namespace(out=str(run_dir), set=sets, restart=None, quiet=args.quiet,
                             overwrite=getattr(args, "overwrite", False))
     if comm.rank == 0:
-        print(f"sweep: {_label(dx, rtol, cfl)} -> {run_dir}", flush=True)
+        print(f"sweep: {_label(dx, axes)} -> {run_dir}", flush=True)
     rc = run(sub, ns, petsc_args, comm)
     if getattr(ns, "stopped", False):
         if comm.rank == 0:
-            print(f"sweep: stopped during {_label(dx, rtol, cfl)}; finished runs are in {out}")
+            print(f"sweep: stopped during {_label(dx, axes)}; finished runs are in {out}")
         return None
     s = json.loads((run_dir / "summary.json").read_text()) if comm.rank == 0 else {}
     e = s.get("errors") or {}
-    return {"dx": dx, "rtol": rtol, "cfl": sub.time.cfl, "particles": s.get("particles"),
-            "steps": s.get("steps"), "ksp_its": s.get("ksp_its_mean"),
+    return {"dx": dx, "rtol": sub.solver.rtol, "cfl": sub.time.cfl,
+            "substeps": sub.time.substeps, "particles": s.get("particles"),
+            "steps": s.get("steps"), "gas_steps": (s.get("steps") or 0) + s.get("gas_substeps", 0),
+            "ksp_its": s.get("ksp_its_mean"),
             "wall": s.get("wall_time_s", float("nan")),
             "rate": s.get("particle_steps_per_s_per_rank", float("nan")),
             "e_R": e.get("e_R_2", float("nan")), "e_P": e.get("e_P_2", float("nan")),
@@ -107,24 +126,26 @@ def _one_run(cfg: config.Config, args, petsc_args: list, comm, out: Path, dx: fl
 
 
 def cmd_sweep(cfg: config.Config, args, petsc_args: list, comm) -> int:
-    """Run the scene at every ``--dx`` (and ``--rtol``, ``--cfl``); print and write the table
-    and plot.
+    """Run the scene at every ``--dx`` (and ``--rtol``, ``--cfl``, ``--substeps``); print and
+    write the table and plot.
     Exit status 4 when a run missed the scene's ``reference.tolerance`` (the table is written
     all the same)."""
+    import itertools
     dxs = _floats(args.dx, "dx")
-    rtols = _floats(args.rtol, "rtol") if args.rtol else [cfg.solver.rtol]
+    values = {k: ((_ints if parse is int else _floats)(getattr(args, k), k)
+                  if getattr(args, k, None) else [None])
+              for k, (_, parse, _) in AXES.items()}
     out = Path(args.out or f"runs/{cfg.scene.name}_sweep")
-    cfls = _floats(args.cfl, "cfl") if args.cfl else [None]
     rows, missed = [], []
-    for rtol in rtols:
-        for cfl in cfls:
-            for dx in sorted(dxs, reverse=True):
-                row = _one_run(cfg, args, petsc_args, comm, out, dx, rtol, cfl)
-                if row is None:         # a signal stopped it: no summary to read
-                    return 0
-                if row.pop("missed"):
-                    missed.append(_label(dx, rtol, cfl))
-                rows.append(row)
+    for combo in itertools.product(*values.values()):
+        axes = dict(zip(values, combo))
+        for dx in sorted(dxs, reverse=True):
+            row = _one_run(cfg, args, petsc_args, comm, out, dx, axes)
+            if row is None:         # a signal stopped it: no summary to read
+                return 0
+            if row.pop("missed"):
+                missed.append(_label(dx, axes))
+            rows.append(row)
     if comm.rank == 0:
         text = table(rows)
         print(text, flush=True)

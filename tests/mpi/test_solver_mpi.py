@@ -1,4 +1,4 @@
-"""The whole step is rank-count independent: 200 steps on N ranks against 1 rank, by gid."""
+"""The whole step is rank-count independent: N ranks against 1 rank, by gid."""
 from pathlib import Path
 
 import numpy as np
@@ -17,14 +17,17 @@ ROOT = Path(__file__).resolve().parents[2]
 COMM = MPI.COMM_WORLD
 
 
-def run(comm, steps=200):
+def run(comm, substeps: int, t_end: float = 1.45):
+    """The planar bubble to ``t_end`` (200 single-rate steps; beyond a few time units the
+    gas's particle motion amplifies round-off by a factor 10 per time unit, on any count)."""
     cfg = config.load(ROOT / "config" / "planar_rp_1000.toml",
-                      ("scene.dx=0.1", "solver.rtol=1e-12"))
+                      ("scene.dx=0.1", "solver.rtol=1e-12", f"time.substeps={substeps}"))
     sim = Simulation(cfg, comm, [])
+    sim.t_stop = t_end
     series = []
-    for k in range(steps):
+    while sim.t < t_end - 1e-12:
         sim.step()
-        if k % 20 == 19:
+        if len(series) < 10 or sim.t >= series[-1][0] + 0.15:
             d = measure(sim)
             series.append([sim.t, d["R"], d["P_B"], d["kinetic_energy"]])
     n = sim.parts.n_owned
@@ -35,10 +38,12 @@ def run(comm, steps=200):
     return np.array(series), gid[o], x[o], p[o]
 
 
+@pytest.mark.parametrize("substeps", [1, 64])
 @ONE_VS_N
-def test_series_and_particles_match_one_rank():
-    s1, g1, x1, p1 = run(MPI.COMM_SELF)
-    sn, gn, xn, pn = run(COMM)
+def test_series_and_particles_match_one_rank(substeps):
+    s1, g1, x1, p1 = run(MPI.COMM_SELF, substeps)
+    sn, gn, xn, pn = run(COMM, substeps)
+    assert len(s1) == len(sn) >= 7
     assert np.array_equal(g1, gn)
     rel = np.abs(sn - s1) / np.maximum(np.abs(s1), 1e-30)
     rel[:, 3] = np.abs(sn[:, 3] - s1[:, 3]) / np.max(np.abs(s1[:, 3]))

@@ -245,14 +245,20 @@ def adami_accel(g: PairGeom, phase: np.ndarray, vol: np.ndarray, rho: np.ndarray
 
 
 def capillary_dt(h: float, sigma: float, rho_l: float, rho_g: float) -> float:
-    """Capillary time-step limit ``0.25 sqrt((rho_l + rho_g) h^3 / (2 pi sigma))``.
+    """Capillary time-step limit ``0.125 sqrt((rho_l + rho_g) h^3 / (2 pi sigma))``.
 
-    Brackbill, Kothe & Zemach (1992): the fastest capillary wave resolved at wavelength ~h must
-    not cross a particle spacing in one step. ``inf`` when ``sigma = 0``.
+    The form is Brackbill, Kothe & Zemach's (1992): the fastest capillary wave resolved at
+    wavelength ~h must not cross a particle spacing in one step. The coefficient is half the
+    0.25 of Morris (2000) because the liquid's step is what it bounds: with an inviscid gas on
+    the other side (the oscillating drop at 1000:1, ``dx = 0.1``) the curvature's noise, the
+    gas next to the interface and the liquid's pressure drive one another up once the
+    liquid's step passes about 0.65 of the 0.25 form's limit, whether the gas steps with the
+    liquid or sub-steps within it (docs/validation.md, section 13.9). ``inf`` when
+    ``sigma = 0``.
     """
     if sigma <= 0:
         return math.inf
-    return 0.25 * math.sqrt((rho_l + rho_g) * h ** 3 / (2.0 * math.pi * sigma))
+    return 0.125 * math.sqrt((rho_l + rho_g) * h ** 3 / (2.0 * math.pi * sigma))
 
 
 class _Tension(Model):
