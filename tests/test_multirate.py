@@ -91,3 +91,17 @@ def test_one_substep_is_the_single_rate_step():
 def test_substeps_is_checked():
     with pytest.raises(config.InputError, match="time.substeps"):
         config.load(PLANAR, ("time.substeps=0",))
+
+
+def test_the_gas_viscosity_limits_the_gas_step_not_the_liquids():
+    """The circular bubble at 100:1 (gas ``nu = 0.05``, liquid 1e-3): its gas's viscous limit
+    is below twice the acoustic one, yet the liquid steps several gas steps, bound by the
+    capillary limit; the gas's own step stays within both gas limits."""
+    cfg = config.load(ROOT / "config" / "circular_rp_100.toml",
+                      ("scene.dx=0.1", "time.settle=0"))
+    sim = Simulation(cfg, MPI.COMM_SELF, [])
+    lim = limits(sim)
+    assert lim["gas viscous"] < 2 * lim["acoustic"] < lim["viscous"]
+    dt, name, k = sim.time_step()
+    assert name == "acoustic" and dt <= min(lim["acoustic"], lim["gas viscous"])
+    assert k == math.floor(lim["capillary"] / lim["acoustic"]) >= 3

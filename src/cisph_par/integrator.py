@@ -10,6 +10,9 @@ Data flows one way through a step (docs/method.md, "Where each part of a step li
     -> projection: u*, the PPE (eqs. 3-4) with the relaxation target      models' ``target``
     -> pressure accelerations (eq. 1 gas, eq. 6 liquid) -> u^{n+1}, x^{n+1}
     -> after the update (shifting)                                        models' ``after``
+    -> k - 1 gas sub-steps to the end of the liquid's step k dt (multi-rate,
+       ``time.substeps``): the gas's state and forces again, the liquid
+       moving on                                           models marked ``substep``
 
 Which models a scene has comes from the table of phase pairs and its sections
 (:func:`cisph_par.physics.phases.build_models`); a model a scene does not use is not built,
@@ -43,6 +46,9 @@ from .physics.pressure import pressure_accel
 from .scene import build, lattice_constants  # noqa: F401 (lattice_constants: public here too)
 
 HALO_FIELDS = ("x", "v", "m", "rho", "p", "phase", "gid")
+# the limits that bind the gas's step alone: with multi-rate stepping the liquid steps the
+# smallest of the others, the gas sub-steps within it
+GAS_LIMITS = ("acoustic", "gas viscous")
 
 
 @dataclass
@@ -267,9 +273,9 @@ class Simulation:
     def time_step(self) -> tuple:
         """``(dt, limit, k)``: ``dt`` from the models' limits (acoustic, viscous, body force,
         capillary), the advective limit and ``dt_max``, the name of the one that binds, and
-        the gas sub-steps ``k`` per liquid step (multi-rate, ``time.substeps``): when the
-        acoustic limit binds, the liquid steps ``k dt``, ``k`` the most whole acoustic steps
-        within the liquid's own limits. The step lands exactly on the next output (or end)
+        the gas sub-steps ``k`` per liquid step (multi-rate, ``time.substeps``): when a gas
+        limit binds (:data:`GAS_LIMITS`), the liquid steps ``k dt``, ``k`` the most whole
+        gas steps within the liquid's own limits. The step lands exactly on the next output (or end)
         time, unless that leaves a sliver."""
         from mpi4py import MPI
         n = self.parts.n_owned
@@ -285,8 +291,8 @@ class Simulation:
         name = min(lim, key=lim.get)
         dt, k = lim[name], 1
         kmax = self.cfg.time.substeps
-        if kmax > 1 and name == "acoustic" and not self.settling and self.liq is not None:
-            liquid = min(v for key, v in lim.items() if key != "acoustic")
+        if kmax > 1 and name in GAS_LIMITS and not self.settling and self.liq is not None:
+            liquid = min(v for key, v in lim.items() if key not in GAS_LIMITS)
             k = int(min(kmax, math.floor(liquid / dt * (1 + 1e-12))))
         gap = self.t_stop - self.t
         if 0 < gap <= 1.5 * k * dt:

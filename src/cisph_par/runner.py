@@ -156,7 +156,8 @@ class Loop:
         t, t_end = self.sim.t, self.cfg.time.t_end
         frac = t / t_end
         eta = el * (1 - frac) / frac if frac > 0 else float("nan")
-        print(f"t {t:9.4f}/{t_end:g}  dt {info.dt:.3e} ({info.limit})  step {self.sim.step_no}  "
+        limit = info.limit if info.substeps == 1 else f"{info.substeps} x {info.limit}"
+        print(f"t {t:9.4f}/{t_end:g}  dt {info.dt:.3e} ({limit})  step {self.sim.step_no}  "
               f"{rate:6.1f} steps/s  ksp {info.ksp_its:3d}  ETA {eta:6.0f} s", flush=True)
 
 
@@ -256,7 +257,8 @@ def _whole_series(loop: Loop) -> dict:
 
 
 def _print_summary(s: dict) -> None:
-    print(f"done: {s['steps']} steps to t = {s['t_end']:.4g} in {s['wall_time_s']:.1f} s on "
+    gas = f" (gas: {s['steps'] + s['gas_substeps']})" if s.get("gas_substeps") else ""
+    print(f"done: {s['steps']} steps{gas} to t = {s['t_end']:.4g} in {s['wall_time_s']:.1f} s on "
           f"{s['ranks']} rank(s), {s['particles']} particles, "
           f"{s['particle_steps_per_s_per_rank']:.3g} particle-steps/s/rank")
     e = s.get("errors")

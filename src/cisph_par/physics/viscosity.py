@@ -67,12 +67,25 @@ class Viscosity(Model):
     substep = True
 
     def __init__(self, partners: dict, cross: dict | None = None) -> None:
+        from .. import GAS
         self.partners, self.cross = partners, cross or {}
-        self.nu_max = max([nu for nu, _ in partners.values()] + list(self.cross.values())
-                          + [0.0])
+        # the rows' largest nu, the gas's apart: its limit binds the gas's (sub-)step alone
+        nus = {code: [nu] + [v for (a, _), v in self.cross.items() if a == code]
+               for code, (nu, _) in partners.items()}
+        for (a, _), v in self.cross.items():
+            nus.setdefault(a, []).append(v)
+        self.nu_gas = max(nus.pop(GAS, [0.0]))
+        self.nu_max = max([0.0] + [v for vals in nus.values() for v in vals])
 
     def dt_limits(self, sim, umax: float) -> dict:
-        return {"viscous": 0.125 * sim.h * sim.h / self.nu_max} if self.nu_max > 0 else {}
+        """``0.125 h^2 / nu``: "viscous" for the liquid's rows (and the walls'), "gas
+        viscous" for the gas's, which multi-rate stepping applies to the gas's sub-steps."""
+        out = {}
+        if self.nu_max > 0:
+            out["viscous"] = 0.125 * sim.h * sim.h / self.nu_max
+        if self.nu_gas > 0:
+            out["gas viscous"] = 0.125 * sim.h * sim.h / self.nu_gas
+        return out
 
     def rebuild(self, sim) -> None:
         self.nu_pair = pair_viscosity(sim.phi, sim.phj, self.partners, self.cross)
