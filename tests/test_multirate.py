@@ -79,6 +79,10 @@ def test_sub_steps_move_the_liquid_at_its_new_velocity_and_step_the_gas():
     assert not np.allclose(x[gas] - start[gas], info.dt * v[gas], rtol=1e-6, atol=0)
 
 
+def test_the_default_is_multi_rate():
+    assert config.load(PLANAR).time.substeps == 64
+
+
 def test_one_substep_is_the_single_rate_step():
     """``substeps = 1`` never sub-steps; the held fields are not even made."""
     sim = planar(1)
@@ -98,7 +102,7 @@ def test_the_gas_viscosity_limits_the_gas_step_not_the_liquids():
     is below twice the acoustic one, yet the liquid steps several gas steps, bound by the
     capillary limit; the gas's own step stays within both gas limits."""
     cfg = config.load(ROOT / "config" / "circular_rp_100.toml",
-                      ("scene.dx=0.1", "time.settle=0"))
+                      ("scene.dx=0.1", "time.settle=0", "time.substeps=64"))
     sim = Simulation(cfg, MPI.COMM_SELF, [])
     lim = limits(sim)
     assert lim["gas viscous"] < 2 * lim["acoustic"] < lim["viscous"]

@@ -98,6 +98,7 @@ class Simulation:
         self.hooks = {k: [m for m in self.models if overrides(m, k)] for k in HOOKS}
         self.sub_hooks = {k: [m for m in self.hooks[k] if m.substep] for k in ("state", "accel")}
         self._sub_pattern, self._sub_pairs, self.substeps_done = -1, None, 0
+        self._jump_on = False
         self.gas_law = next((m for m in self.models if m.name == "gas law"), None)
         # walls are unknowns of the liquid's PPE (physics/walls.py, LiquidWall)
         self.liquid_wall = any(m.name == "liquid wall" for m in self.models)
@@ -116,7 +117,6 @@ class Simulation:
         if cfg.time.substeps > 1:     # what the gas's sub-steps hold from the liquid's step
             parts.add_field("acc_held", np.float64, True)
             parts.add_field("jump_held", np.float64, False)
-            parts.add_field("p_solved", np.float64, False)
         for m in self.models:
             for name, dtype, vec in m.fields:
                 if name not in parts.f:     # a restart brings a model's own fields
@@ -425,6 +425,8 @@ class Simulation:
             if k > 1 and not m.substep:         # held through the gas's sub-steps
                 parts.f["acc_held"][:n] += a_m
         self._run("boundary", st)
+        if k > 1 and st.jump is not None:   # held through the sub-steps, in a field that a
+            parts.f["jump_held"][:] = st.jump  # rebuild carries
         its = self._project(st, acc) if self.liq is not None else 0
         a = self._pressure_accel(st)
         gas = ph[:n] == GAS
@@ -445,33 +447,32 @@ class Simulation:
         self.timers["neighbours"] += t_geom + time.perf_counter() - t_nb
         if k > 1:
             t_sub = time.perf_counter()
-            self._substeps(dt, k - 1, st.jump)
+            self._substeps(dt, k - 1, st.jump is not None)
             self.timers["gas_substeps"] += time.perf_counter() - t_sub
         self.timers["total"] += time.perf_counter() - t_start
         return StepInfo(k * dt, limit, its, k)
 
-    def _substeps(self, dt: float, count: int, jump) -> None:
+    def _substeps(self, dt: float, count: int, jump: bool) -> None:
         """``count`` gas sub-steps of ``dt`` after a liquid step (multi-rate stepping).
 
-        The liquid moves on at its new velocity and keeps its pressure (the wall pressures the
-        liquid solved for too); the gas steps as in :meth:`step`, over the pairs of its own and
-        the walls' rows, with the models marked ``substep`` (its law, the interface row, the
-        walls it sees, viscosity, gravity) evaluated again and the others' accelerations
-        (surface tension) and the capillary ``jump`` held from the liquid's step. Why: the
-        liquid's limits allow steps 10-100 times the gas's acoustic one, and the PPE is most
-        of a step's cost; at a density ratio of 10 or more the liquid barely moves during the
-        gas's acoustic time (docs/method.md, "Time step")."""
+        The liquid moves on at its new velocity and is, to the gas, a wall moving with it
+        (:meth:`_liquid_seen_by_gas`); the gas steps as in :meth:`step`, over the pairs of its
+        own and the walls' rows and the liquid rows next to it, with the models marked
+        ``substep`` (its law, the interface row, the walls it sees, viscosity, gravity)
+        evaluated again, the others' accelerations (surface tension) and the capillary jump
+        (``jump``: the scene has one) held from the liquid's step. Why: the liquid's limits
+        allow steps 10-30 times the gas's acoustic one, and the PPE is most of a step's cost;
+        at a density ratio of 10 or more the liquid barely moves during the gas's acoustic
+        time (docs/method.md, "Time step")."""
         parts = self.parts
-        held = ["p_solved"] + (["jump_held"] if jump is not None else [])
-        parts.f["p_solved"][:] = parts.p          # carried in fields, so a rebuild keeps them
-        if jump is not None:
-            parts.f["jump_held"][:] = jump
+        self._jump_on = jump
         for _ in range(count):
             n = parts.n_owned
             if self._sub_pattern != self.pattern:       # the pair list was rebuilt
                 self._sub_pattern = self.pattern
                 self._sub_pairs = np.flatnonzero((self.phi != LIQUID) | (self.phj == GAS))
-                self.halo.update(parts, held)
+                if jump:
+                    self.halo.update(parts, ["jump_held"])
             sel = self._sub_pairs
             g = make_geom(self.pi[sel], self.pj[sel], parts.x, self.kernel, self.h, n,
                           self.phi[sel], self.phj[sel])
@@ -486,9 +487,9 @@ class Simulation:
             acc = parts.f["acc_held"][:n].copy()
             for m in self.sub_hooks["accel"]:
                 acc += m.accel(self, st)
-            a = pressure_accel(g, self._liquid_follows(g), parts.rho, vol,
+            a = pressure_accel(g, self._liquid_seen_by_gas(g), parts.rho, vol,
                                self.p_inf.scalar(self.t + dt), self.moment,
-                               parts.f["jump_held"] if jump is not None else None)
+                               parts.f["jump_held"] if jump else None)
             gas = parts.phase[:n] == GAS
             parts.v[:n][gas] += dt * (a[gas] + acc[gas])
             parts.x[:n] += dt * parts.v[:n]
@@ -497,19 +498,30 @@ class Simulation:
             self._after_step()
         parts.f["acc_held"][:] = 0.0
 
-    def _liquid_follows(self, g) -> np.ndarray:
+    def _liquid_seen_by_gas(self, g) -> np.ndarray:
         """The pressures the gas sees in a sub-step (owned + ghost rows): its own, the walls',
-        and the liquid's from its PPE solve, each liquid row next to the gas moved by the
-        Shepard average of its gas neighbours' change since that solve. Why: the interface
-        holds the pressure balance the solve gave it, as an incompressible liquid would at
-        once; held as solved, the liquid is a fixed pressure to the gas, which does not push
-        back on a gas row pressing into it."""
+        and for each liquid row next to the gas the Shepard average of that row's gas
+        neighbours (carried along the hydrostatic gradient under gravity), less the held
+        capillary jump that the gas adds back. So the liquid is, to the gas, a wall moving with
+        the liquid's velocity.
+
+        Why: held as solved, the liquid is a fixed pressure to the gas, and the circular bubble
+        at 1000:1 went unstable from its first maximum radius. Following the solve by the gas's
+        change does not work either: the next solve moves the liquid's pressure next to the gas
+        by much more than the gas's change, and each liquid step's jump pumped the inviscid
+        gas's noise (the planar bubble at ``k = 8``: ``e_R`` 0.30; docs/validation.md, section
+        13.9)."""
+        from .physics.boundary import _carried
         parts, n = self.parts, self.parts.n_owned
         lg = g.pairs(LIQUID, GAS)
-        dp = parts.p - parts.f["p_solved"]
-        num = g.sum(np.where(lg, g.w * dp[g.j], 0.0))
+        pj = _carried(parts.p[g.j], parts.rho[g.j], g.rij, self.body_force)
+        num = g.sum(np.where(lg, g.w * pj, 0.0))
         den = g.sum(np.where(lg, g.w, 0.0))
-        p = parts.p[:n] + np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+        p = parts.p[:n].copy()
+        near = den > 0
+        p[near] = num[near] / den[near]
+        if self._jump_on:
+            p[near] -= parts.f["jump_held"][:n][near]
         return self.exchange(p)
 
     def timing(self) -> dict:
