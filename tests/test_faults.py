@@ -135,8 +135,8 @@ def test_summary_has_step_timers_output_time_and_ksp_mean(reference):
     assert set(tm) == set(named) | {"rest", "total"}
     # the parts this scene runs take time; the ones it does not run (no surface tension, no
     # shifting in the planar scene) take none
-    assert all(tm[k] > 0 for k in ("neighbours", "ppe_assembly", "ppe_solve", "gas_substeps"))
-    assert tm["surface_tension"] == 0 and tm["shifting"] == 0
+    assert all(tm[k] > 0 for k in ("neighbours", "ppe_assembly", "ppe_solve"))
+    assert tm["surface_tension"] == 0 and tm["shifting"] == 0 and tm["gas_substeps"] == 0
     # the named parts are parts of the step: together no more than the step's total (a part
     # timed twice, or outside the step, breaks this); "rest" is the remainder
     assert sum(tm[k] for k in named) <= tm["total"] * (1 + 1e-9)
@@ -277,8 +277,7 @@ sys.exit(main(sys.argv[2:]))
 @needs_mpirun
 def test_planted_nan_exits_3_naming_it_and_keeps_the_checkpoint(tmp_path):
     out = tmp_path / "run"
-    at = 10         # t ~ 0.5 (the outputs every 0.05 bound the liquid's step): after the
-    #                 checkpoints at t = 0.2 and 0.4
+    at = 40                             # t ~ 0.5: after the checkpoints at t = 0.2 and 0.4
     p = run(wrapped(PLANT_NAN, at, *run_args(out), mpi=True))
     assert p.returncode == 3, p.stderr
     assert "Traceback" not in p.stderr

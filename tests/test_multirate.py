@@ -79,8 +79,10 @@ def test_sub_steps_move_the_liquid_at_its_new_velocity_and_step_the_gas():
     assert not np.allclose(x[gas] - start[gas], info.dt * v[gas], rtol=1e-6, atol=0)
 
 
-def test_the_default_is_multi_rate():
-    assert config.load(PLANAR).time.substeps == 64
+def test_the_default_is_single_rate():
+    """Multi-rate stepping is an option: it moves some validated scenes by more than 10%
+    (docs/validation.md, section 13.9)."""
+    assert config.load(PLANAR).time.substeps == 1
 
 
 def test_one_substep_is_the_single_rate_step():

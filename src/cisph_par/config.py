@@ -136,7 +136,7 @@ class TimeSec:
     t_end: float
     cfl: float = 0.25
     acoustic_cfl: Optional[float] = None     # the gas's acoustic limit; None: cfl
-    substeps: int = 64       # most gas sub-steps per liquid step (integrator, multi-rate)
+    substeps: int = 1        # most gas sub-steps per liquid step (integrator, multi-rate)
     output_interval: float = 1.0
     dt_max: float = math.inf
     dt_min: float = 1e-9
@@ -472,7 +472,7 @@ def _optional_sections(raw: dict, dim: int, preset: dict) -> dict:
     amb = _ambient(raw)
     time = _section(raw, "time", TimeSec, {
         "t_end": (_float, ..., _positive), "cfl": (_float, 0.25, _positive),
-        "acoustic_cfl": (_float, None, _positive), "substeps": (_int, 64, _positive),
+        "acoustic_cfl": (_float, None, _positive), "substeps": (_int, 1, _positive),
         "output_interval": (_float, 1.0, _positive), "dt_max": (_float_or_inf, math.inf, _positive),
         "dt_min": (_float, 1e-9, _positive), "settle": (_float, 0.0, _nonneg)}, required=True)
     ref = _section(raw, "reference", Reference, {
