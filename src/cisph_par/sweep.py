@@ -71,10 +71,12 @@ def plot(rows: list, path: Path, title: str) -> None:
     from matplotlib.figure import Figure
     fig = Figure(figsize=(6.0, 4.0))
     ax = fig.subplots()
+    vary = [k for k in AXES if len({r[k] for r in rows}) > 1]     # what else a label names
     for key, mark in (("e_R", "o-"), ("e_P", "s--")):
         ax.loglog([r["wall"] for r in rows], [r[key] for r in rows], mark, label=key)
         for r in rows:
-            ax.annotate(f"dx={r['dx']:g}", (r["wall"], r[key]), fontsize=7)
+            ax.annotate(", ".join([f"dx={r['dx']:g}"] + [f"{k}={r[k]:g}" for k in vary]),
+                        (r["wall"], r[key]), fontsize=7)
     ax.set_xlabel("wall time [s]")
     ax.set_ylabel("error against the reference")
     ax.set_title(title)
