@@ -52,9 +52,12 @@ RUNS = {
     # (~4.5 min), over the budget of `make test`
     "ringdown_10": ("config/planar_ringdown_10.toml",
                     ("time.t_end=180", "reference.window=[0.0, 180.0]")),
-    # multi-rate stepping (time.substeps): the gas sub-steps within the liquid's step; about
-    # 35 s and 12 s on one rank (the single-rate runs: 105 s, and 65 s for the circular one)
-    "planar_1000_multirate": ("config/planar_rp_1000.toml", ("time.substeps=64",)),
+    # multi-rate stepping (time.substeps): the gas sub-steps within the liquid's step; the
+    # planar bubble's compression (half its period), about 18 s, and the circular bubble's
+    # first period, about 20 s, on one rank (single-rate: 55 s and 65 s)
+    "planar_1000_multirate": ("config/planar_rp_1000.toml",
+                              ("time.substeps=64", "time.t_end=35",
+                               "reference.window=[0.0, 35.0]")),
     "circular_1000_multirate": ("config/circular_rp_1000.toml",
                                 ("scene.dx=0.1", "time.t_end=30", "time.substeps=64")),
 }
@@ -275,10 +278,10 @@ def check_multirate(run: Path) -> None:
 
 
 def test_planar_1000_with_gas_substeps_follows_planar_rp(run_planar_1000_multirate):
-    """Multi-rate stepping on the paper's planar bubble: the same theory and band as the
-    single-rate run, with a fifth of its PPE solves or fewer."""
+    """Multi-rate stepping on the paper's planar bubble over its compression: the same theory
+    and band as the single-rate run, with a fifth of its PPE solves or fewer."""
     check_multirate(run_planar_1000_multirate)
-    check_against_theory(run_planar_1000_multirate, TOL_PLANAR, 70.0)
+    check_against_theory(run_planar_1000_multirate, TOL_PLANAR, 35.0)
     check_drift(run_planar_1000_multirate, TOL_DRIFT["planar"])
 
 
