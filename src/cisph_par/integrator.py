@@ -98,7 +98,6 @@ class Simulation:
         self.hooks = {k: [m for m in self.models if overrides(m, k)] for k in HOOKS}
         self.sub_hooks = {k: [m for m in self.hooks[k] if m.substep] for k in ("state", "accel")}
         self._sub_pattern, self._sub_pairs, self.substeps_done = -1, None, 0
-        self._jump_on = False
         self.gas_law = next((m for m in self.models if m.name == "gas law"), None)
         # walls are unknowns of the liquid's PPE (physics/walls.py, LiquidWall)
         self.liquid_wall = any(m.name == "liquid wall" for m in self.models)
@@ -292,7 +291,7 @@ class Simulation:
         dt, k = lim[name], 1
         kmax = self.cfg.time.substeps
         if kmax > 1 and name in GAS_LIMITS and not self.settling and self.liq is not None:
-            liquid = min(v for key, v in lim.items() if key not in GAS_LIMITS)
+            liquid = min(val for key, val in lim.items() if key not in GAS_LIMITS)
             k = int(min(kmax, math.floor(liquid / dt * (1 + 1e-12))))
         gap = self.t_stop - self.t
         if 0 < gap <= 1.5 * k * dt:
@@ -404,7 +403,7 @@ class Simulation:
     def step(self) -> StepInfo:
         """Advance one liquid step through the pipeline (module docstring); with ``k > 1`` gas
         sub-steps (:meth:`time_step`), the gas's first sub-step is this one's and the other
-        ``k - 1`` follow (:meth:`_gas_substep`)."""
+        ``k - 1`` follow (:meth:`_substeps`)."""
         t_start = time.perf_counter()
         parts = self.parts
         dt, limit, k = self.time_step()
@@ -465,7 +464,6 @@ class Simulation:
         at a density ratio of 10 or more the liquid barely moves during the gas's acoustic
         time (docs/method.md, "Time step")."""
         parts = self.parts
-        self._jump_on = jump
         for _ in range(count):
             n = parts.n_owned
             if self._sub_pattern != self.pattern:       # the pair list was rebuilt
@@ -487,7 +485,7 @@ class Simulation:
             acc = parts.f["acc_held"][:n].copy()
             for m in self.sub_hooks["accel"]:
                 acc += m.accel(self, st)
-            a = pressure_accel(g, self._liquid_seen_by_gas(g), parts.rho, vol,
+            a = pressure_accel(g, self._liquid_seen_by_gas(g, jump), parts.rho, vol,
                                self.p_inf.scalar(self.t + dt), self.moment,
                                parts.f["jump_held"] if jump else None)
             gas = parts.phase[:n] == GAS
@@ -498,12 +496,12 @@ class Simulation:
             self._after_step()
         parts.f["acc_held"][:] = 0.0
 
-    def _liquid_seen_by_gas(self, g) -> np.ndarray:
+    def _liquid_seen_by_gas(self, g, jump: bool) -> np.ndarray:
         """The pressures the gas sees in a sub-step (owned + ghost rows): its own, the walls',
         and for each liquid row next to the gas the Shepard average of that row's gas
-        neighbours (carried along the hydrostatic gradient under gravity), less the held
-        capillary jump that the gas adds back. So the liquid is, to the gas, a wall moving with
-        the liquid's velocity.
+        neighbours (:func:`~.physics.walls.wall_pressure`, carried along the hydrostatic
+        gradient under gravity), less the held capillary jump that the gas adds back (``jump``:
+        the scene has one). So the liquid is, to the gas, a wall moving with the liquid.
 
         Why: held as solved, the liquid is a fixed pressure to the gas, and the circular bubble
         at 1000:1 went unstable from its first maximum radius. Following the solve by the gas's
@@ -511,16 +509,13 @@ class Simulation:
         by much more than the gas's change, and each liquid step's jump pumped the inviscid
         gas's noise (the planar bubble at ``k = 8``: ``e_R`` 0.30; docs/validation.md, section
         13.9)."""
-        from .physics.boundary import _carried
+        from .physics.walls import wall_pressure
         parts, n = self.parts, self.parts.n_owned
-        lg = g.pairs(LIQUID, GAS)
-        pj = _carried(parts.p[g.j], parts.rho[g.j], g.rij, self.body_force)
-        num = g.sum(np.where(lg, g.w * pj, 0.0))
-        den = g.sum(np.where(lg, g.w, 0.0))
+        near = np.zeros(n, bool)
+        near[g.i[g.pairs(LIQUID, GAS) & (g.w > 0)]] = True
         p = parts.p[:n].copy()
-        near = den > 0
-        p[near] = num[near] / den[near]
-        if self._jump_on:
+        p[near] = wall_pressure(g, parts.p, 0.0, parts.rho, self.body_force)[near]
+        if jump:
             p[near] -= parts.f["jump_held"][:n][near]
         return self.exchange(p)
 

@@ -222,7 +222,7 @@ def _summary(loop: Loop, args) -> dict:
            "steps": sim.step_no, "t_end": sim.t, "wall_time_s": wall,
            "particle_steps_per_s_per_rank": n_total * loop.nsteps / max(wall, 1e-9) / comm.size,
            "restarted_from": args.restart, "steps_this_run": loop.nsteps,
-           "gas_substeps": comm.allreduce(sim.substeps_done, op=MPI.MAX),
+           "gas_substeps": sim.substeps_done,      # the same on every rank
            "output_time_s": float(worst[-1]),
            "timing": {k: float(v) for k, v in zip(keys, worst[:-1])},
            "ksp_its_mean": loop.its_sum / loop.its_n if loop.its_n else None}

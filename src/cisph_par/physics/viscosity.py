@@ -69,13 +69,12 @@ class Viscosity(Model):
     def __init__(self, partners: dict, cross: dict | None = None) -> None:
         from .. import GAS
         self.partners, self.cross = partners, cross or {}
-        # the rows' largest nu, the gas's apart: its limit binds the gas's (sub-)step alone
-        nus = {code: [nu] + [v for (a, _), v in self.cross.items() if a == code]
-               for code, (nu, _) in partners.items()}
-        for (a, _), v in self.cross.items():
-            nus.setdefault(a, []).append(v)
-        self.nu_gas = max(nus.pop(GAS, [0.0]))
-        self.nu_max = max([0.0] + [v for vals in nus.values() for v in vals])
+        # each row phase's largest nu, the gas's apart: its limit binds the gas's step alone
+        rows = {code: nu for code, (nu, _) in partners.items()}
+        for (a, _), nu in self.cross.items():
+            rows[a] = max(rows.get(a, 0.0), nu)
+        self.nu_gas = rows.pop(GAS, 0.0)
+        self.nu_max = max(rows.values(), default=0.0)
 
     def dt_limits(self, sim, umax: float) -> dict:
         """``0.125 h^2 / nu``: "viscous" for the liquid's rows (and the walls'), "gas
