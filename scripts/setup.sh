@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PKGS="python3-petsc4py python3-mpi4py python3-h5py-mpi python3-meshio python3-scipy \
-python3-matplotlib petsc-dev python3-venv python3-pytest python3-hypothesis openmpi-bin"
+python3-matplotlib python3-numba petsc-dev python3-venv python3-pytest python3-hypothesis openmpi-bin"
 missing=""
 for p in $PKGS; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "ok installed" || missing="$missing $p"
@@ -26,9 +26,9 @@ if ! .venv/bin/python -c "import cisph_par" 2>/dev/null; then
 fi
 # Fail loudly here, not in the middle of a test, if the parallel stack is not the one we expect.
 H5PY_ALWAYS_USE_MPI=1 .venv/bin/python - <<'PY'
-import h5py, petsc4py, mpi4py, numpy
+import h5py, petsc4py, mpi4py, numpy, numba
 # Debian picks its parallel h5py build only under mpirun or with H5PY_ALWAYS_USE_MPI set
 assert h5py.get_config().mpi, "h5py is not the parallel (mpio) build"
 from petsc4py import PETSc
-print(f"setup: ok (numpy {numpy.__version__}, petsc4py {petsc4py.__version__}, h5py {h5py.__version__} mpi)")
+print(f"setup: ok (numpy {numpy.__version__}, numba {numba.__version__}, petsc4py {petsc4py.__version__}, h5py {h5py.__version__} mpi)")
 PY

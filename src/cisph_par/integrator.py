@@ -237,7 +237,6 @@ class Simulation:
         row[self.liq_rows] = self.row_start + np.arange(len(self.liq_rows))
         row[self.wall_rows] = self.row_start + len(self.liq_rows) + np.arange(len(self.wall_rows))
         self.halo.update(parts, ["row"])
-        self.pairs_liq = liq[self.pi]
         self._check_pairs()
         self.moment = np.where(ph[:n] == GAS, self.lc_gas["moment"], self.lc_liq["moment"])
         self.x_built = parts.x[:n].copy()
@@ -345,7 +344,7 @@ class Simulation:
         csr = assemble_rows(
             st.g, parts.f["row"], st.vol if st.vol_liq is None else st.vol_liq, ustar, p_known,
             self.liq.rho, self.lc_liq["g_full"],
-            self.p_inf.scalar(st.t + dt), dt, self.liq_rows, self.pairs_liq, target, st.ghost,
+            self.p_inf.scalar(st.t + dt), dt, self.liq_rows, None, target, st.ghost,
             wall_unknown=self.liquid_wall, memory=memory, corrected=corrected)
         x0 = parts.p[:n][liq]
         for m in self.hooks["wall"]:
@@ -369,15 +368,15 @@ class Simulation:
         for m in self.hooks["target"]:
             target = m.target(self, st)
         beta = divergence_memory(st.dt, self.tau_d)
-        memory = ((self.parts.v, memory_rows(st.g, self.pairs_liq, self.liq_rows, beta))
+        memory = ((self.parts.v, memory_rows(st.g, None, self.liq_rows, beta))
                   if beta > 0.0 else None)
         corrected = None
         if self.cfg.solver.divergence == "corrected":
             # rows next to a wall keep the plain sum, which pairs with the wall's rows
-            skip = (wall_neighbour_rows(st.g, self.pairs_liq, self.liq_rows)
+            skip = (wall_neighbour_rows(st.g, None, self.liq_rows)
                     if self.liquid_wall else None)
             vol = st.vol if st.vol_liq is None else st.vol_liq
-            corrected = divergence_correction(st.g, vol, self.pairs_liq, self.liq_rows,
+            corrected = divergence_correction(st.g, vol, None, self.liq_rows,
                                               self.lc_liq["moment"], skip)
         return target, memory, corrected
 

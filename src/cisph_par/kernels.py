@@ -69,6 +69,12 @@ class Kernel:
         """Both ``W`` and ``W'`` (subclasses share the polynomial terms)."""
         return self.w(r, h), self.dwdr(r, h)
 
+    @property
+    def shape_id(self) -> int:
+        """The number of this shape in the compiled pair loops (:mod:`cisph_par.pairloops`)."""
+        from . import pairloops
+        return getattr(pairloops, self._shape_name[self.dim > 1])
+
     def _f(self, q: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
@@ -85,6 +91,7 @@ class WendlandC2(Kernel):
 
     name = "wendland_c2"
     support = 2.0
+    _shape_name = ("WENDLAND_1D", "WENDLAND")
     _sigma = {1: 5.0 / 8.0, 2: 7.0 / (4.0 * math.pi), 3: 21.0 / (16.0 * math.pi)}
 
     def _f(self, q: np.ndarray) -> np.ndarray:
@@ -121,6 +128,7 @@ class CubicSpline(Kernel):
 
     name = "cubic"
     support = 2.0
+    _shape_name = ("CUBIC", "CUBIC")
     _sigma = {1: 2.0 / 3.0, 2: 10.0 / (7.0 * math.pi), 3: 1.0 / math.pi}
 
     def _f(self, q: np.ndarray) -> np.ndarray:
@@ -145,6 +153,7 @@ class QuinticSpline(Kernel):
 
     name = "quintic"
     support = 3.0
+    _shape_name = ("QUINTIC", "QUINTIC")
     _sigma = {1: 1.0 / 120.0, 2: 7.0 / (478.0 * math.pi), 3: 1.0 / (120.0 * math.pi)}
 
     def _f(self, q: np.ndarray) -> np.ndarray:

@@ -47,15 +47,48 @@ class PairGeom:
         from .numerics import scatter_sum
         return scatter_sum(self.i, values, self.n_owned)
 
+    def subset(self, phase: int | None = None, mask: np.ndarray | None = None) -> "PairSubset":
+        """The pairs whose row is of ``phase`` (made once per step and shared: the PPE rows,
+        the ghost boundary, the interface row and the bulk band each ask), or those of an
+        explicit ``mask`` (not shared)."""
+        if mask is not None:
+            return PairSubset(self, mask)
+        key = ("subset", phase)
+        if key not in self._masks:
+            self._masks[key] = PairSubset(self, self.pairs(phase))
+        return self._masks[key]
+
+
+class PairSubset:
+    """Some pairs of a :class:`PairGeom`, with their own scatter-add onto the owned rows. Why:
+    a term that touches only the liquid's or the gas's rows should not pass over all pairs.
+    Each pair array is gathered when first asked for."""
+
+    _FIELDS = ("i", "j", "w", "gradw", "rij", "phj", "F", "r")
+
+    def __init__(self, g: PairGeom, mask: np.ndarray):
+        self._g = g
+        mask = np.asarray(mask)
+        self.idx = np.flatnonzero(mask) if mask.dtype == bool else mask   # a mask or indices
+        self.n = g.n_owned
+
+    def __getattr__(self, name: str):
+        if name not in PairSubset._FIELDS:
+            raise AttributeError(name)
+        value = getattr(self._g, name)[self.idx]
+        setattr(self, name, value)
+        return value
+
+    def sum(self, v: np.ndarray) -> np.ndarray:
+        from .numerics import scatter_sum
+        return scatter_sum(self.i, v, self.n)
+
 
 def make_geom(i, j, x, kernel, h: float, n_owned: int, phi=None, phj=None) -> PairGeom:
-    """Recompute separations and kernel values of a fixed pair list at the current positions."""
-    rij = x[i] - x[j]
-    r = np.sqrt(np.einsum("pk,pk->p", rij, rij))
-    w, dw = kernel.w_dwdr(r, h)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        gradw = rij * np.where(r > 0, dw / r, 0.0)[:, None]
-    F = dw * r / (r * r + (0.01 * h) ** 2)
+    """Recompute separations and kernel values of a fixed pair list at the current positions
+    (one compiled pass, :func:`~cisph_par.pairloops.geometry`)."""
+    from ..pairloops import geometry
+    rij, r, w, gradw, F = geometry(i, j, x, kernel.shape_id, kernel.sigma(h), h, (0.01 * h) ** 2)
     return PairGeom(i, j, rij, r, w, gradw, F, n_owned, phi, phj)
 
 

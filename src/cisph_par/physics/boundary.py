@@ -38,6 +38,8 @@ import numpy as np
 
 from .. import GAS, LIQUID
 from . import PairGeom
+from ..pairloops import (carried_shepard, ghost_theta, liquid_support, outermost_above,
+                         scatter_scaled)
 from .numerics import scatter_reduce, scatter_sum, unit as _unit
 
 
@@ -123,22 +125,6 @@ class LiquidBoundary:
 GATE = (0.94, 0.98)
 
 
-class _Sub:
-    """The pairs of ``g`` whose ``i`` is selected, with their own scatter-add (a step touches the
-    liquid's or the gas's pairs only, not all of them)."""
-
-    def __init__(self, g: PairGeom, mask: np.ndarray):
-        self.idx = np.flatnonzero(mask)
-        self.n = g.n_owned
-        self.i, self.j = g.i[self.idx], g.j[self.idx]
-        self.w, self.gradw, self.rij = g.w[self.idx], g.gradw[self.idx], g.rij[self.idx]
-        self.phj = g.phj[self.idx]
-        self.F = g.F[self.idx]
-
-    def sum(self, v: np.ndarray) -> np.ndarray:
-        return scatter_sum(self.i, v, self.n)
-
-
 def surface_distance(q, n_fs: np.ndarray, dx: float) -> np.ndarray:
     """A particle's distance to the free surface from the particles themselves: half a
     spacing beyond the outermost neighbour above it along the normal ``n_fs``
@@ -149,11 +135,7 @@ def surface_distance(q, n_fs: np.ndarray, dx: float) -> np.ndarray:
     reads a single particle moved out of the surface as closer to it, so its pressure drops
     and the liquid under it pushes it further out (docs/validation.md, section 16); the
     surface is where the outermost particles are, half a spacing beyond them."""
-    s = -np.einsum("pk,pk->p", n_fs[q.i], q.rij)
-    t = np.sqrt(np.maximum(np.einsum("pk,pk->p", q.rij, q.rij) - s * s, 0.0))
-    above = (q.phj == LIQUID) & (s > 0.5 * dx) & (t < dx) & (q.w > 0)
-    top = scatter_reduce(np.maximum, q.i, np.where(above, s, 0.0), q.n, 0.0)
-    return 0.5 * dx + top
+    return 0.5 * dx + outermost_above(q.i, q.phj, LIQUID, q.rij, q.w, n_fs, dx, q.n)
 
 
 def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_full: float,
@@ -164,35 +146,31 @@ def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_fu
     to a boundary does not get an unbounded coefficient (the ghost-fluid method's usual guard).
     """
     n = g.n_owned
-    q = _Sub(g, g.pairs(LIQUID))
+    q = g.subset(LIQUID)
     self_w = vol[:n] * w0
-    vj = vol[q.j]
-    vw = vj * q.w
-    total = q.sum(vw) + self_w
-    gas_j = q.phj == GAS
+    total, own, to_gas, to_fs, geo_sum = liquid_support(q.i, q.j, q.phj, GAS, vol, q.w,
+                                                        q.gradw, q.F, n)
+    total += self_w
     # the liquid's own share of a full kernel sum: the interface then sits half a spacing past
     # the liquid's last row whatever the gas's compression (the share of the present sum moves
     # it with the gas's lattice: docs/validation.md, "Ghost values against the penalty boundary")
-    colour = (q.sum(np.where(gas_j, 0.0, vw)) + self_w) / sigma0
-    n_gas, _ = _unit(q.sum(np.where(gas_j, vj, 0.0)[:, None] * q.gradw))
-    n_fs, _ = _unit(-q.sum(vj[:, None] * q.gradw))
+    colour = (own + self_w) / sigma0
+    n_gas, _ = _unit(to_gas)
+    n_fs, _ = _unit(to_fs)
     d_gas = np.maximum(tables.distance(colour), floor * dx)
     # the particles themselves bound the free surface: a row with no liquid above it is half
     # a spacing below it, however the Shepard sum reads (docs/method.md, "Walls for the liquid")
     d_fs = np.minimum(np.maximum(tables.distance(total / sigma0), floor * dx),
                       surface_distance(q, n_fs, dx))
     # theta per liquid-gas pair: the gas particle's normal distance beyond the interface
-    ig = np.flatnonzero(gas_j)
-    s = -np.einsum("pk,pk->p", n_gas[q.i[ig]], q.rij[ig])
     th = np.ones(len(g.i))
-    dg = d_gas[q.i[ig]]
-    th[q.idx[ig]] = np.where(s > dg, np.maximum(dg / np.maximum(s, 1e-300), floor), 1.0)
+    th[q.idx] = ghost_theta(q.i, q.phj, GAS, q.rij, n_gas, d_gas, floor)
     M, Q = tables.moments(d_fs)
     liq = np.zeros(n, bool)
     liq[q.i] = True
     ramp = np.where(liq, np.clip((GATE[1] - total / sigma0) / (GATE[1] - GATE[0]), 0.0, 1.0),
                     0.0)
-    geo = np.maximum(g_full - q.sum(vj * np.abs(q.F)), 0.0)
+    geo = np.maximum(g_full - geo_sum, 0.0)
     w_pen = ramp * M / d_fs + (1.0 - ramp) * geo
     # every liquid row takes the corrected gradient (pressure.corrected_gradient), its missing
     # free-surface support completed by the ghost values' tabulated sums
@@ -204,15 +182,17 @@ def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_fu
     return LiquidBoundary(th, w_pen, liq, miss_vec, miss_mat)
 
 
-def _carried(p_j: np.ndarray, rho_j, rij: np.ndarray, body) -> np.ndarray:
-    """A neighbour's pressure carried to the row's position along the hydrostatic gradient of a
-    body force ``body`` (``p_b + rho_b body . r_ab``); ``p_j`` itself without one. Why: the
-    interface row and the bulk band average gas pressures from a few spacings deeper, and under
+def carried_average(i, j, use, weight, p, rho, rij, body, n: int) -> tuple:
+    """``(num, den)`` per owned row of the Shepard average of the neighbours' pressures over the
+    pairs where ``use`` holds, with the pair weights ``weight``, each ``p_b`` carried to the
+    row's position along the hydrostatic gradient of a body force ``body``
+    (``p_b + rho_b body . r_ab``; ``p_b`` itself without one). Why carried: the interface row,
+    the bulk band and the walls average gas pressures from a few spacings away, and under
     gravity those differ from the row's own by the gas's weight; carried, a gas at rest in
     hydrostatic balance is seen at its exact pressure."""
-    if body is None:
-        return p_j
-    return p_j + rho_j * (rij @ np.asarray(body, float))
+    body = np.zeros(rij.shape[1]) if body is None else np.asarray(body, float)
+    rho = p if rho is None else rho          # multiplied by a zero body force then
+    return carried_shepard(i, j, use, weight, p, rho, rij, body, n)
 
 
 def interface_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, dx: float,
@@ -229,10 +209,10 @@ def interface_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, dx: floa
     on a flat lattice, the next row 0.005). The average is of zeroth order: in a gas with a
     pressure gradient ``G`` it is off by about ``G * 1.5 dx``, which the light gas (at most
     10:1 here) keeps small; the hydrostatic part of ``G`` under a body force ``body`` (with the
-    densities ``rho``) is carried exactly (:func:`_carried`).
+    densities ``rho``) is carried exactly (:func:`carried_average`).
     """
     n = g.n_owned
-    q = _Sub(g, g.pairs(GAS))
+    q = g.subset(GAS)
     liq_j = q.phj == LIQUID
     vw = vol[q.j] * q.w
     frac = q.sum(np.where(liq_j, vw, 0.0)) / np.maximum(q.sum(vw), 1e-300)
@@ -243,14 +223,10 @@ def interface_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, dx: floa
     keep = flagged[q.i]                          # only the flagged rows' pairs matter from here
     i, j, rij, vwk = q.i[keep], q.j[keep], q.rij[keep], vw[keep]
     lj = liq_j[keep]
-    nrm = np.stack([np.bincount(i, weights=np.where(lj, vol[j] * q.gradw[keep][:, k], 0.0),
-                                minlength=n) for k in range(rij.shape[1])], axis=1)
-    nrm, _ = _unit(nrm)
+    nrm, _ = _unit(scatter_scaled(i, np.where(lj, vol[j], 0.0), q.gradw[keep], n))
     s = -np.einsum("pk,pk->p", nrm[i], rij)
     deep = (q.phj[keep] == GAS) & (s < -0.5 * dx)
-    wsum = np.bincount(i, weights=np.where(deep, vwk, 0.0), minlength=n)
-    pj = _carried(p[j], None if rho is None else rho[j], rij, body)
-    psum = np.bincount(i, weights=np.where(deep, vwk * pj, 0.0), minlength=n)
+    psum, wsum = carried_average(i, j, deep, vwk, p, rho, rij, body, n)
     use = flagged & (wsum > 0)
     out[use] = psum[use] / wsum[use]
     return out
@@ -272,12 +248,12 @@ def bulk_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, exchange,
     volume) falls with ``dx``. The average is of zeroth order: in a gas with a pressure
     gradient ``G`` it is off by about ``G`` times 4-5 spacings, which falls with ``dx`` too;
     the hydrostatic part of ``G`` under a body force ``body`` is carried exactly (densities
-    ``rho``; :func:`_carried`).
+    ``rho``; :func:`carried_average`).
 
     ``exchange``: owned-row values -> owned + ghost rows (a halo refresh); three per call.
     """
     n = g.n_owned
-    q = _Sub(g, g.pairs(GAS))
+    q = g.subset(GAS)
     gas_j, liq_j = q.phj == GAS, q.phj == LIQUID
     vw = vol[q.j] * q.w
     is_gas = np.zeros(n, bool)
@@ -289,17 +265,14 @@ def bulk_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, exchange,
     nxt_all = exchange(nxt.astype(float)) > 0.5
     out = p[:n].copy()
     far = gas_j & ~near_all[q.j] & ~nxt_all[q.j]
-    wsum = q.sum(np.where(far, vw, 0.0))
+    psum, wsum = carried_average(q.i, q.j, far, vw, p, rho, q.rij, body, n)
     use = nxt & (wsum > 0)
-    rho_j = None if rho is None else rho[q.j]
-    out[use] = q.sum(np.where(far, vw * _carried(p[q.j], rho_j, q.rij, body), 0.0))[use] \
-        / wsum[use]
+    out[use] = psum[use] / wsum[use]
     p_all = exchange(out)
     src = gas_j & nxt_all[q.j]
-    wsum = q.sum(np.where(src, vw, 0.0))
+    psum, wsum = carried_average(q.i, q.j, src, vw, p_all, rho, q.rij, body, n)
     use = near & (wsum > 0)
-    out[use] = q.sum(np.where(src, vw * _carried(p_all[q.j], rho_j, q.rij, body), 0.0))[use] \
-        / wsum[use]
+    out[use] = psum[use] / wsum[use]
     return out
 
 

@@ -30,9 +30,9 @@ def gas_density(g: PairGeom, m: np.ndarray, vol: np.ndarray, w0: float,
     """
     n = g.n_owned
     w = g.w if w is None else w
-    gas_j = g.pairs(None, GAS)
-    num = m[:n] * w0 + g.sum(np.where(gas_j, m[g.j] * w, 0.0))
-    other = g.sum(np.where(gas_j, 0.0, vol[g.j] * w))
+    from ..pairloops import gas_density_sums
+    own, other = gas_density_sums(g.i, g.j, g.phj, GAS, m, vol, w, n)
+    num = m[:n] * w0 + own
     return num / np.maximum(sigma0 - other, 0.05 * sigma0)
 
 
@@ -87,9 +87,8 @@ class GasLaw(Model):
         if self.rho_kernel is None:
             return gas_density(g, sim.parts.m, vol, sim.w0, self.sigma0)
         k, h, w0, sigma0 = self.rho_kernel
-        gp = g.pairs(GAS)                  # only the gas rows need it
-        w = np.zeros_like(g.w)
-        w[gp] = k.w(g.r[gp], h)
+        from ..pairloops import kernel_values
+        w = kernel_values(g.r, g.pairs(GAS), k.shape_id, k.sigma(h), h)   # gas rows need it
         return gas_density(g, sim.parts.m, vol, w0, sigma0, w)
 
     def state(self, sim, st) -> None:

@@ -20,16 +20,16 @@ def scatter_sum(i: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     (n_pairs, k) values, onto ``n`` rows."""
     if values.ndim == 1:
         return np.bincount(i, weights=values, minlength=n)
-    return np.stack([np.bincount(i, weights=values[:, k], minlength=n)
-                     for k in range(values.shape[1])], axis=1)
+    from ..pairloops import scatter_rows
+    return scatter_rows(i, np.ascontiguousarray(values, dtype=float), n)
 
 
 def scatter_outer(i: np.ndarray, a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
     """``out[r] = sum of a[p] (x) b[p] over the pairs p with i[p] = r``, (n, d, d): the
     per-row sums of outer products a gradient or a divergence is made of."""
-    d = a.shape[1]
-    outer = np.einsum("pk,pl->pkl", a, b).reshape(len(i), d * d)
-    return scatter_sum(i, outer, n).reshape(n, d, d)
+    from .. import pairloops
+    return pairloops.scatter_outer(i, np.ascontiguousarray(a, float),
+                                   np.ascontiguousarray(b, float), n)
 
 
 def scatter_reduce(ufunc, i: np.ndarray, values: np.ndarray, n: int, fill: float) -> np.ndarray:

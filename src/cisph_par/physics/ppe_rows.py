@@ -27,7 +27,7 @@ from .model import Model
 
 def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
                   ustar: np.ndarray, p: np.ndarray, rho_l: float, g_full: float,
-                  p_inf: float, dt: float, liq_rows: np.ndarray, pairs_liq: np.ndarray,
+                  p_inf: float, dt: float, liq_rows: np.ndarray, pairs_liq: np.ndarray | None,
                   target_div=None, ghost=None, wall_unknown: bool = False, memory=None,
                   corrected=None):
     """Return ``(indptr, cols, vals, rhs)`` for the owned liquid rows ``liq_rows``.
@@ -35,7 +35,8 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     ``target_div`` (per liquid row, optional) is a divergence the new velocity should have
     instead of 0: the number-density relaxation of :func:`density_relaxation`.
 
-    ``pairs_liq`` selects the pairs whose ``i`` is an owned liquid particle (sorted by ``i``).
+    ``pairs_liq`` selects the pairs whose ``i`` is an owned liquid particle (sorted by ``i``;
+    None: all of them, shared with the step's other terms).
     Every liquid neighbour in the (skin-padded) list keeps its slot, with a zero value beyond
     the cut-off, so the sparsity pattern is fixed between neighbour rebuilds.
 
@@ -61,14 +62,14 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     :func:`~.walls.wall_rows`, which carries the flux through the wall), in the Laplacian; the
     divergence sums over the liquid only.
     """
-    i, j = g.i[pairs_liq], g.j[pairs_liq]
-    F = g.F[pairs_liq]
+    q = _liquid_pairs(g, pairs_liq)
+    i, j, F = q.i, q.j, q.F
     c = 2.0 * vol[j] * F / rho_l                       # <= 0
-    liq_j = g.phj[pairs_liq] == LIQUID
-    unk_j = liq_j | (g.phj[pairs_liq] == WALL) if wall_unknown else liq_j
+    liq_j = q.phj == LIQUID
+    unk_j = liq_j | (q.phj == WALL) if wall_unknown else liq_j
     n = g.n_owned
     if ghost is not None:
-        c = c / ghost.theta[pairs_liq]
+        c = c / ghost.theta[q.idx]
         missing = ghost.w_pen[liq_rows]
     else:
         geo = np.bincount(i, weights=vol[j] * np.abs(F), minlength=n)[liq_rows]
@@ -99,16 +100,17 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
 
 
 def projection_source(g: PairGeom, vol: np.ndarray, u: np.ndarray, liq_rows: np.ndarray,
-                      pairs_liq: np.ndarray, target_div=None, memory=None,
+                      pairs_liq: np.ndarray | None, target_div=None, memory=None,
                       corrected=None) -> np.ndarray:
     """Per owned liquid row, the divergence the projection removes from ``u``:
     ``div(u) - beta div(u^n) - (1 - beta) target`` (:func:`assemble_rows`' ``memory`` and
     ``target_div``); of ``u*`` it is the PPE's source, of the projected velocity its defect.
     ``corrected`` (optional, per owned row ``m M_a^{-1}``, :func:`divergence_correction`):
     each pair's kernel gradient taken times its row's matrix."""
-    i, j = g.i[pairs_liq], g.j[pairs_liq]
-    liq_j = g.phj[pairs_liq] == LIQUID
-    gw, n = g.gradw[pairs_liq], g.n_owned
+    q = _liquid_pairs(g, pairs_liq)
+    i, j = q.i, q.j
+    liq_j = q.phj == LIQUID
+    gw, n = q.gradw, g.n_owned
     if corrected is not None:
         gw = np.einsum("pkl,pl->pk", corrected[i], gw)
     div = _liquid_divergence(u, i, j, liq_j, vol, gw, n)[liq_rows]
@@ -120,7 +122,7 @@ def projection_source(g: PairGeom, vol: np.ndarray, u: np.ndarray, liq_rows: np.
     return div if target_div is None else div - target_div
 
 
-def divergence_correction(g: PairGeom, vol: np.ndarray, pairs_liq: np.ndarray,
+def divergence_correction(g: PairGeom, vol: np.ndarray, pairs_liq: np.ndarray | None,
                           liq_rows: np.ndarray, moment: float, skip=None) -> np.ndarray:
     """Per owned row (n, d, d), ``m M_a^{-1}``: ``M_a`` the Bonet–Lok matrix over the row's
     liquid neighbours (:func:`~.numerics.correction_matrix`), ``m`` the lattice moment, so that
@@ -139,11 +141,12 @@ def divergence_correction(g: PairGeom, vol: np.ndarray, pairs_liq: np.ndarray,
     ``[solver] divergence = "corrected"``, an option: the default is the plain sum, which did
     better at the validated resolutions (docs/validation.md, section 23.5)."""
     from .numerics import correction_matrix, inv_small
-    i, j = g.i[pairs_liq], g.j[pairs_liq]
-    liq = g.phj[pairs_liq] == LIQUID
-    vg = vol[j[liq]][:, None] * g.gradw[pairs_liq][liq]
+    q = _liquid_pairs(g, pairs_liq)
+    i, j = q.i, q.j
+    liq = q.phj == LIQUID
+    vg = vol[j[liq]][:, None] * q.gradw[liq]
     n, dim = g.n_owned, g.rij.shape[1]
-    M = correction_matrix(i[liq], g.rij[pairs_liq][liq], vg, n)[liq_rows] / moment
+    M = correction_matrix(i[liq], q.rij[liq], vg, n)[liq_rows] / moment
     # a half-space reads 1/2 in every direction; a row with far less liquid along one
     # direction would have its gradient blown up along it
     ok = np.linalg.eigvalsh(M)[:, 0] > 0.1 if len(M) else np.zeros(0, bool)
@@ -157,9 +160,14 @@ def divergence_correction(g: PairGeom, vol: np.ndarray, pairs_liq: np.ndarray,
 def _liquid_divergence(u: np.ndarray, i: np.ndarray, j: np.ndarray, liq_j: np.ndarray,
                        vol: np.ndarray, gw: np.ndarray, n: int) -> np.ndarray:
     """``div(u)_a = -sum_{b liquid} V_b u_ab . grad_a W_ab`` for every owned row."""
-    du = u[i] - u[j]
-    return -np.bincount(i, weights=np.where(liq_j, vol[j] * np.einsum("pk,pk->p", du, gw), 0.0),
-                        minlength=n)
+    from ..pairloops import divergence
+    return divergence(i, j, liq_j, vol, np.ascontiguousarray(gw), np.ascontiguousarray(u), n)
+
+
+def _liquid_pairs(g: PairGeom, pairs_liq=None):
+    """The pairs of the owned liquid rows (``pairs_liq``, a mask over ``g``'s pairs; None: those
+    of the liquid's rows, shared with the other terms of the step)."""
+    return g.subset(LIQUID) if pairs_liq is None else g.subset(mask=pairs_liq)
 
 
 def divergence_memory(dt: float, tau_d: float) -> float:
@@ -169,7 +177,7 @@ def divergence_memory(dt: float, tau_d: float) -> float:
     return max(1.0 - dt / tau_d, 0.0) if tau_d > 0 else 0.0
 
 
-def memory_rows(g: PairGeom, pairs_liq: np.ndarray, liq_rows: np.ndarray,
+def memory_rows(g: PairGeom, pairs_liq: np.ndarray | None, liq_rows: np.ndarray,
                 beta: float) -> np.ndarray:
     """Per owned liquid row, the share ``beta`` of ``div(u^n)`` the projection keeps
     (:func:`assemble_rows`' ``memory``): ``beta`` everywhere but in the rows with a wall
@@ -186,11 +194,12 @@ def memory_rows(g: PairGeom, pairs_liq: np.ndarray, liq_rows: np.ndarray,
     return keep
 
 
-def wall_neighbour_rows(g: PairGeom, pairs_liq: np.ndarray, liq_rows: np.ndarray) -> np.ndarray:
+def wall_neighbour_rows(g: PairGeom, pairs_liq: np.ndarray | None, liq_rows: np.ndarray) -> np.ndarray:
     """Per owned liquid row, whether a wall particle is in its (skin-padded) pair list: the
     rows whose liquid-only divergence pairs with the wall's rows (:func:`~.walls.wall_rows`),
     which keep the plain projection (:func:`memory_rows`, :func:`divergence_correction`)."""
-    i = g.i[pairs_liq][g.phj[pairs_liq] == WALL]
+    q = _liquid_pairs(g, pairs_liq)
+    i = q.i[q.phj == WALL]
     return np.bincount(i, minlength=g.n_owned)[liq_rows] > 0
 
 

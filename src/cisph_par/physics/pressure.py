@@ -5,7 +5,7 @@ import numpy as np
 
 from .. import GAS, LIQUID, WALL
 from . import PairGeom
-from .numerics import scatter_sum
+from ..pairloops import corrected_sums, scatter_scaled
 
 
 def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
@@ -61,9 +61,10 @@ def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
     vj = vol[g.j] if vol_liq is None else np.where(g.pairs(LIQUID), vol_liq[g.j], vol[g.j])
     corrected = ghost is not None and ghost.corrected is not None and ghost.corrected.any()
     # the plain sum only where the corrected gradient does not replace it
-    plain = ~ghost.corrected[g.i] if corrected else slice(None)
-    s = scatter_sum(g.i[plain], (vj * coef)[plain][:, None] * g.gradw[plain], n)
-    out = -s / (rho[:n] * moment)[:, None]
+    c = vj * coef
+    if corrected:
+        c = np.where(ghost.corrected[g.i], 0.0, c)
+    out = -scatter_scaled(g.i, c, g.gradw, n) / (rho[:n] * moment)[:, None]
     if corrected:
         rows = ghost.corrected
         out[rows] = -corrected_gradient(g, p, pj, vol if vol_liq is None else vol_liq, rows,
@@ -92,14 +93,9 @@ def corrected_gradient(g: PairGeom, p: np.ndarray, pj: np.ndarray, vol: np.ndarr
     compression changes; the plain sum divided by the liquid lattice's moment ``m`` there gave
     the slab a force per over-pressure that followed the gas's state (docs/validation.md, "The
     corrected gradient next to the gas")."""
-    from .numerics import correction_matrix, inv_small, scatter_sum
+    from .numerics import inv_small
     n, dim = g.n_owned, g.rij.shape[1]
-    sel = rows[g.i]
-    i = g.i[sel]
-    vg = vol[g.j[sel]][:, None] * g.gradw[sel]
-    dp = pj[sel] - p[i]
-    D = scatter_sum(i, dp[:, None] * vg, n)
-    M = correction_matrix(i, g.rij[sel], vg, n)
+    D, M = corrected_sums(g.i, g.j, rows, vol, g.gradw, g.rij, pj, p, n)
     if ghost is not None and ghost.miss_vec is not None:
         D += (p_inf - p[:n])[:, None] * ghost.miss_vec
         M += ghost.miss_mat

@@ -25,8 +25,10 @@ def viscous_accel(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarr
     rows outward, where the bulk feels next to nothing (docs/validation.md, "The gas's
     viscosity").
     """
+    from ..pairloops import scatter_difference
     coef = 2.0 * nu_pair * vol[g.j] * g.F
-    return g.sum(coef[:, None] * (v[g.i] - v[g.j])) / np.reshape(moment, (-1, 1))
+    return scatter_difference(g.i, g.j, coef, np.ascontiguousarray(v, float), g.n_owned) \
+        / np.reshape(moment, (-1, 1))
 
 
 def pair_viscosity(phi: np.ndarray, phj: np.ndarray, nu: dict, cross: dict | None = None

@@ -12,7 +12,7 @@ import numpy as np
 
 from .. import GAS, LIQUID, WALL
 from . import PairGeom
-from .boundary import _carried
+from .boundary import carried_average
 from .model import Model
 from .numerics import inv_small, scatter_sum
 
@@ -25,10 +25,8 @@ def wall_pressure(g: PairGeom, p: np.ndarray, fallback: float, rho=None,
 
     Wall rows with no gas within reach get ``fallback``; they take part in no gas sum.
     """
-    gas_j = g.pairs(None, GAS)
-    pj = _carried(p[g.j], None if rho is None else rho[g.j], g.rij, body)
-    num = g.sum(np.where(gas_j, pj * g.w, 0.0))
-    den = g.sum(np.where(gas_j, g.w, 0.0))
+    num, den = carried_average(g.i, g.j, g.pairs(None, GAS), g.w, p, rho, g.rij, body,
+                               g.n_owned)
     return np.where(den > 0, num / np.where(den > 0, den, 1.0), fallback)
 
 

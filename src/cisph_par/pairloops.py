@@ -1,0 +1,250 @@
+"""Compiled pair loops (numba): the sums over particle pairs that numpy makes slow.
+
+Why compiled: a numpy pair sum gathers, multiplies and masks in whole-array passes, each a new
+temporary the size of the pair list, and at a few thousand particles (a gas sub-step) the calls
+themselves cost as much as the arithmetic. One loop per sum reads each pair once and writes only
+the per-row result (docs/validation.md, "Compiled pair loops"). The functions here are the
+numerics only; the physics models call them and say what they mean.
+
+Conventions as in :mod:`cisph_par.physics`: pairs ``p`` with rows ``i[p]`` (owned, sorted) and
+neighbours ``j[p]``, ``r_ab = x_a - x_b``. Every function is compiled on first use and cached
+on disk beside this file, so a run after the first pays a load, not a compile.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# kernel shapes by number (kernels.Kernel.shape_id); f(q) and f'(q) of kernels.py's table
+WENDLAND, WENDLAND_1D, CUBIC, QUINTIC = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def _shape(kind: int, q: float):
+    """``(f(q), f'(q))`` of the kernel shape ``kind`` (kernels.py gives the formulas)."""
+    if kind == WENDLAND:
+        t = max(1.0 - 0.5 * q, 0.0)
+        t3 = t * t * t
+        return t3 * t * (2.0 * q + 1.0), -5.0 * q * t3
+    if kind == WENDLAND_1D:
+        t = max(1.0 - 0.5 * q, 0.0)
+        return t * t * t * (1.5 * q + 1.0), -3.0 * q * t * t
+    if kind == CUBIC:
+        a2, a1 = max(2.0 - q, 0.0), max(1.0 - q, 0.0)
+        return 0.25 * a2 ** 3 - a1 ** 3, -0.75 * a2 * a2 + 3.0 * a1 * a1
+    a3, a2, a1 = max(3.0 - q, 0.0), max(2.0 - q, 0.0), max(1.0 - q, 0.0)
+    return (a3 ** 5 - 6.0 * a2 ** 5 + 15.0 * a1 ** 5,
+            -5.0 * (a3 ** 4 - 6.0 * a2 ** 4 + 15.0 * a1 ** 4))
+
+
+@njit(cache=True)
+def geometry(i, j, x, kind, sigma, h, eps2):
+    """Per pair: ``r_ab``, ``r``, ``W``, ``grad_a W = W' r_ab / r`` (0 at ``r = 0``) and eq. 2's
+    ``F = W' r / (r^2 + eps2)``, for the kernel shape ``kind`` normalised by ``sigma``
+    (``sigma_d / h^d``)."""
+    npair, dim = len(i), x.shape[1]
+    rij = np.empty((npair, dim))
+    r = np.empty(npair)
+    w = np.empty(npair)
+    gradw = np.empty((npair, dim))
+    F = np.empty(npair)
+    for p in range(npair):
+        a, b = i[p], j[p]
+        s = 0.0
+        for k in range(dim):
+            d = x[a, k] - x[b, k]
+            rij[p, k] = d
+            s += d * d
+        rr = np.sqrt(s)
+        f, df = _shape(kind, rr / h)
+        dw = sigma / h * df
+        r[p] = rr
+        w[p] = sigma * f
+        g = dw / rr if rr > 0.0 else 0.0
+        for k in range(dim):
+            gradw[p, k] = rij[p, k] * g
+        F[p] = dw * rr / (s + eps2)
+    return rij, r, w, gradw, F
+
+
+@njit(cache=True)
+def kernel_values(r, use, kind, sigma, h):
+    """``W(r)`` of the shape ``kind`` on the pairs where ``use`` holds, 0 elsewhere."""
+    out = np.zeros(len(r))
+    for p in range(len(r)):
+        if use[p]:
+            out[p] = sigma * _shape(kind, r[p] / h)[0]
+    return out
+
+
+@njit(cache=True)
+def scatter_rows(i, values, n):
+    """``out[a, k] = sum of values[p, k] over the pairs with i[p] = a``."""
+    out = np.zeros((n, values.shape[1]))
+    for p in range(len(i)):
+        for k in range(values.shape[1]):
+            out[i[p], k] += values[p, k]
+    return out
+
+
+@njit(cache=True)
+def scatter_scaled(i, c, vec, n):
+    """``out[a] = sum_p c_p vec_p`` over the pairs of row ``a``: a kernel-gradient sum with a
+    per-pair coefficient, without the (pairs, dim) product."""
+    out = np.zeros((n, vec.shape[1]))
+    for p in range(len(i)):
+        a, cp = i[p], c[p]
+        for k in range(vec.shape[1]):
+            out[a, k] += cp * vec[p, k]
+    return out
+
+
+@njit(cache=True)
+def scatter_difference(i, j, c, v, n):
+    """``out[a] = sum_p c_p (v_a - v_b)`` over the pairs of row ``a``, ``v`` (rows, k)."""
+    out = np.zeros((n, v.shape[1]))
+    for p in range(len(i)):
+        a, b, cp = i[p], j[p], c[p]
+        for k in range(v.shape[1]):
+            out[a, k] += cp * (v[a, k] - v[b, k])
+    return out
+
+
+@njit(cache=True)
+def scatter_outer(i, a, b, n):
+    """``out[r] = sum_p a_p (x) b_p`` over the pairs of row ``r``, (n, d, d)."""
+    d = a.shape[1]
+    out = np.zeros((n, d, d))
+    for p in range(len(i)):
+        r = i[p]
+        for k in range(d):
+            for m in range(d):
+                out[r, k, m] += a[p, k] * b[p, m]
+    return out
+
+
+@njit(cache=True)
+def corrected_sums(i, j, rows, vol, gradw, rij, pj, p, n):
+    """For the owned ``rows``: ``D_a = sum_b V_b (p_b - p_a) grad_a W_ab`` (``p_b`` per pair,
+    ``pj``) and the Bonet–Lok matrix ``M_a = -sum_b V_b r_ab (x) grad_a W_ab``, in one pass."""
+    d = gradw.shape[1]
+    D = np.zeros((n, d))
+    M = np.zeros((n, d, d))
+    for q in range(len(i)):
+        a = i[q]
+        if not rows[a]:
+            continue
+        v = vol[j[q]]
+        c = v * (pj[q] - p[a])
+        for k in range(d):
+            D[a, k] += c * gradw[q, k]
+            for m in range(d):
+                M[a, k, m] -= rij[q, k] * v * gradw[q, m]
+    return D, M
+
+
+@njit(cache=True)
+def divergence(i, j, use, vol, gradw, u, n):
+    """``div(u)_a = -sum_b V_b (u_a - u_b) . grad_a W_ab`` over the pairs where ``use`` holds."""
+    out = np.zeros(n)
+    for p in range(len(i)):
+        if not use[p]:
+            continue
+        a, b = i[p], j[p]
+        s = 0.0
+        for k in range(gradw.shape[1]):
+            s += (u[a, k] - u[b, k]) * gradw[p, k]
+        out[a] -= vol[b] * s
+    return out
+
+
+@njit(cache=True)
+def liquid_support(i, j, phj, gas, vol, w, gradw, F, n):
+    """The liquid rows' kernel sums for the ghost boundary, in one pass: ``sum V_b W``, the same
+    over non-gas ``b``, ``sum_{b gas} V_b grad W`` (towards the gas), ``-sum V_b grad W``
+    (towards the free surface) and ``sum V_b |F|``."""
+    d = gradw.shape[1]
+    total, own, geo = np.zeros(n), np.zeros(n), np.zeros(n)
+    to_gas, to_fs = np.zeros((n, d)), np.zeros((n, d))
+    for p in range(len(i)):
+        a, v = i[p], vol[j[p]]
+        vw = v * w[p]
+        total[a] += vw
+        geo[a] += v * abs(F[p])
+        is_gas = phj[p] == gas
+        if not is_gas:
+            own[a] += vw
+        for k in range(d):
+            to_fs[a, k] -= v * gradw[p, k]
+            if is_gas:
+                to_gas[a, k] += v * gradw[p, k]
+    return total, own, to_gas, to_fs, geo
+
+
+@njit(cache=True)
+def outermost_above(i, phj, liquid, rij, w, normal, dx, n):
+    """Per row, the largest ``s = n_a . (r_b - r_a)`` over the liquid neighbours with
+    ``s > dx/2``, a tangential offset under ``dx`` and ``W > 0`` (0 when none)."""
+    top = np.zeros(n)
+    d = rij.shape[1]
+    for p in range(len(i)):
+        if phj[p] != liquid or w[p] <= 0.0:
+            continue
+        a = i[p]
+        s, r2 = 0.0, 0.0
+        for k in range(d):
+            s -= normal[a, k] * rij[p, k]
+            r2 += rij[p, k] * rij[p, k]
+        if s > 0.5 * dx and np.sqrt(max(r2 - s * s, 0.0)) < dx and s > top[a]:
+            top[a] = s
+    return top
+
+
+@njit(cache=True)
+def ghost_theta(i, phj, gas, rij, normal, dist, floor):
+    """Per pair, ``theta = max(d_a / s, floor)`` for a gas neighbour at the normal distance
+    ``s = -n_a . r_ab`` beyond the interface distance ``d_a`` (1 otherwise)."""
+    th = np.ones(len(i))
+    d = rij.shape[1]
+    for p in range(len(i)):
+        if phj[p] != gas:
+            continue
+        a = i[p]
+        s = 0.0
+        for k in range(d):
+            s -= normal[a, k] * rij[p, k]
+        if s > dist[a]:
+            th[p] = max(dist[a] / max(s, 1e-300), floor)
+    return th
+
+
+@njit(cache=True)
+def carried_shepard(i, j, use, weight, p, rho, rij, body, n):
+    """Per row, ``num = sum weight_p (p_b + rho_b body . r_ab)`` and ``den = sum weight_p`` over
+    the pairs where ``use`` holds: a Shepard average of neighbours' pressures carried along a
+    body force's hydrostatic gradient (``body`` zero: the plain average)."""
+    num, den = np.zeros(n), np.zeros(n)
+    d = rij.shape[1]
+    for q in range(len(i)):
+        if not use[q]:
+            continue
+        a, b = i[q], j[q]
+        carry = 0.0
+        for k in range(d):
+            carry += body[k] * rij[q, k]
+        num[a] += weight[q] * (p[b] + rho[b] * carry)
+        den[a] += weight[q]
+    return num, den
+
+
+@njit(cache=True)
+def gas_density_sums(i, j, phj, gas, m, vol, w, n):
+    """Per row, ``sum_{b gas} m_b W_ab`` and ``sum_{b not gas} V_b W_ab``."""
+    own, other = np.zeros(n), np.zeros(n)
+    for p in range(len(i)):
+        b = j[p]
+        if phj[p] == gas:
+            own[i[p]] += m[b] * w[p]
+        else:
+            other[i[p]] += vol[b] * w[p]
+    return own, other
