@@ -224,6 +224,7 @@ class Simulation:
         self.liq_rows = np.flatnonzero(liq)
         ph = parts.phase
         self.phi, self.phj = ph[self.pi], ph[self.pj]
+        self._static = {}           # the pair list's masks and subsets (physics.make_geom)
         if self.liquid_wall:        # the walls with liquid in (padded) reach are unknowns too
             wet = np.zeros(n, bool)
             wet[self.pi[(self.phi == WALL) & (self.phj == LIQUID)]] = True
@@ -303,7 +304,7 @@ class Simulation:
     def geom(self) -> PairGeom:
         """The pair geometry of the present positions over the current pair list."""
         return make_geom(self.pi, self.pj, self.parts.x, self.kernel, self.h, self.parts.n_owned,
-                         self.phi, self.phj)
+                         self.phi, self.phj, self._static)
 
     _geom = geom            # the name the diagnostics and older scripts use
 
@@ -467,12 +468,13 @@ class Simulation:
             n = parts.n_owned
             if self._sub_pattern != self.pattern:       # the pair list was rebuilt
                 self._sub_pattern = self.pattern
-                self._sub_pairs = np.flatnonzero((self.phi != LIQUID) | (self.phj == GAS))
+                sel = np.flatnonzero((self.phi != LIQUID) | (self.phj == GAS))
+                self._sub_pairs = (sel, self.pi[sel], self.pj[sel], self.phi[sel], self.phj[sel],
+                                   {})
                 if jump:
                     self.halo.update(parts, ["jump_held"])
-            sel = self._sub_pairs
-            g = make_geom(self.pi[sel], self.pj[sel], parts.x, self.kernel, self.h, n,
-                          self.phi[sel], self.phj[sel])
+            sel, pi, pj, phi, phj, static = self._sub_pairs
+            g = make_geom(pi, pj, parts.x, self.kernel, self.h, n, phi, phj, static)
             g.sub = sel
             st = StepState(g, dt, self.t)
             for m in self.sub_hooks["state"]:

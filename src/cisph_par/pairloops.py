@@ -159,14 +159,78 @@ def divergence(i, j, use, vol, gradw, u, n):
 
 
 @njit(cache=True)
-def liquid_support(i, j, phj, gas, vol, w, gradw, F, n):
+def gas_density_sums(i, j, phj, gas, m, vol, w, n):
+    """Per row, ``sum_{b gas} m_b W_ab`` and ``sum_{b not gas} V_b W_ab``."""
+    own, other = np.zeros(n), np.zeros(n)
+    for p in range(len(i)):
+        b = j[p]
+        if phj[p] == gas:
+            own[i[p]] += m[b] * w[p]
+        else:
+            other[i[p]] += vol[b] * w[p]
+    return own, other
+
+
+@njit(cache=True)
+def seen_pressures(i, j, phi, phj, p, p_wall, p_seen, jump, theta, use, liquid, gas, wall):
+    """Per pair, the pressure row ``a`` sees of its neighbour ``b``: ``p_b``; for a liquid row,
+    a wall's ``p_wall`` and a gas's ``p_seen`` less the capillary ``jump`` (a gas row sees a
+    liquid's plus it), the gas's ghost value ``p_a + (p_b - p_a) / theta``. ``use`` switches
+    the four on (wall, seen, jump, ghost)."""
+    out = np.empty(len(i))
+    for q in range(len(i)):
+        a, b = i[q], j[q]
+        pb = p[b]
+        liq_row, gas_row = phi[q] == liquid, phi[q] == gas
+        lg = liq_row and phj[q] == gas
+        if use[0] and liq_row and phj[q] == wall:
+            pb = p_wall[b]
+        if use[1] and lg:
+            pb = p_seen[b]
+        if use[2]:
+            if lg:
+                pb -= jump[b]
+            elif gas_row and phj[q] == liquid:
+                pb += jump[b]
+        if use[3] and lg:
+            pb = p[a] + (pb - p[a]) / theta[q]
+        out[q] = pb
+    return out
+
+
+@njit(cache=True)
+def pressure_sum(i, j, phi, pj, p, vol, vol_liq, skip, p_inf, liquid, gas, gradw, n):
+    """``sum_b V_b c_ab grad_a W_ab`` per row not in ``skip``: ``c = p_a + p_b`` for a gas row
+    (eq. 1), ``p_b - P_inf`` for a liquid row (eq. 6, its volumes ``vol_liq``), 0 otherwise."""
+    d = gradw.shape[1]
+    out = np.zeros((n, d))
+    for q in range(len(i)):
+        a = i[q]
+        if skip[a]:
+            continue
+        if phi[q] == gas:
+            c = vol[j[q]] * (p[a] + pj[q])
+        elif phi[q] == liquid:
+            c = vol_liq[j[q]] * (pj[q] - p_inf)
+        else:
+            continue
+        for k in range(d):
+            out[a, k] += c * gradw[q, k]
+    return out
+
+
+# ---- loops over a subset of the pairs: ``sel`` their indices (sorted by row) in the full list,
+# so that the per-step pair arrays are read in place and never gathered
+
+@njit(cache=True)
+def liquid_support(sel, i, j, phj, gas, vol, w, gradw, F, n):
     """The liquid rows' kernel sums for the ghost boundary, in one pass: ``sum V_b W``, the same
     over non-gas ``b``, ``sum_{b gas} V_b grad W`` (towards the gas), ``-sum V_b grad W``
     (towards the free surface) and ``sum V_b |F|``."""
     d = gradw.shape[1]
     total, own, geo = np.zeros(n), np.zeros(n), np.zeros(n)
     to_gas, to_fs = np.zeros((n, d)), np.zeros((n, d))
-    for p in range(len(i)):
+    for p in sel:
         a, v = i[p], vol[j[p]]
         vw = v * w[p]
         total[a] += vw
@@ -182,12 +246,12 @@ def liquid_support(i, j, phj, gas, vol, w, gradw, F, n):
 
 
 @njit(cache=True)
-def outermost_above(i, phj, liquid, rij, w, normal, dx, n):
+def outermost_above(sel, i, phj, liquid, rij, w, normal, dx, n):
     """Per row, the largest ``s = n_a . (r_b - r_a)`` over the liquid neighbours with
     ``s > dx/2``, a tangential offset under ``dx`` and ``W > 0`` (0 when none)."""
     top = np.zeros(n)
     d = rij.shape[1]
-    for p in range(len(i)):
+    for p in sel:
         if phj[p] != liquid or w[p] <= 0.0:
             continue
         a = i[p]
@@ -201,12 +265,12 @@ def outermost_above(i, phj, liquid, rij, w, normal, dx, n):
 
 
 @njit(cache=True)
-def ghost_theta(i, phj, gas, rij, normal, dist, floor):
-    """Per pair, ``theta = max(d_a / s, floor)`` for a gas neighbour at the normal distance
-    ``s = -n_a . r_ab`` beyond the interface distance ``d_a`` (1 otherwise)."""
-    th = np.ones(len(i))
+def ghost_theta(sel, i, phj, gas, rij, normal, dist, floor, npairs):
+    """Per pair of the full list, ``theta = max(d_a / s, floor)`` for a gas neighbour at the
+    normal distance ``s = -n_a . r_ab`` beyond the interface distance ``d_a`` (1 otherwise)."""
+    th = np.ones(npairs)
     d = rij.shape[1]
-    for p in range(len(i)):
+    for p in sel:
         if phj[p] != gas:
             continue
         a = i[p]
@@ -219,32 +283,120 @@ def ghost_theta(i, phj, gas, rij, normal, dist, floor):
 
 
 @njit(cache=True)
-def carried_shepard(i, j, use, weight, p, rho, rij, body, n):
-    """Per row, ``num = sum weight_p (p_b + rho_b body . r_ab)`` and ``den = sum weight_p`` over
-    the pairs where ``use`` holds: a Shepard average of neighbours' pressures carried along a
-    body force's hydrostatic gradient (``body`` zero: the plain average)."""
+def phase_share(sel, i, j, phj, phase, vol, w, n):
+    """Per row, ``sum V_b W_ab`` over the neighbours of ``phase`` and over all."""
+    part, total = np.zeros(n), np.zeros(n)
+    for p in sel:
+        vw = vol[j[p]] * w[p]
+        total[i[p]] += vw
+        if phj[p] == phase:
+            part[i[p]] += vw
+    return part, total
+
+
+@njit(cache=True)
+def carried_shepard(sel, i, j, use, vol, w, p, rho, rij, body, n):
+    """Per row, ``num = sum V_b W_ab (p_b + rho_b body . r_ab)`` and ``den = sum V_b W_ab`` over
+    the pairs ``sel[k]`` where ``use[k]`` holds: a Shepard average of neighbours' pressures
+    carried along a body force's hydrostatic gradient (``body`` zero: the plain average)."""
     num, den = np.zeros(n), np.zeros(n)
     d = rij.shape[1]
-    for q in range(len(i)):
-        if not use[q]:
+    for k in range(len(sel)):
+        if not use[k]:
             continue
+        q = sel[k]
         a, b = i[q], j[q]
         carry = 0.0
-        for k in range(d):
-            carry += body[k] * rij[q, k]
-        num[a] += weight[q] * (p[b] + rho[b] * carry)
-        den[a] += weight[q]
+        for m in range(d):
+            carry += body[m] * rij[q, m]
+        vw = vol[b] * w[q]
+        num[a] += vw * (p[b] + rho[b] * carry)
+        den[a] += vw
     return num, den
 
 
 @njit(cache=True)
-def gas_density_sums(i, j, phj, gas, m, vol, w, n):
-    """Per row, ``sum_{b gas} m_b W_ab`` and ``sum_{b not gas} V_b W_ab``."""
-    own, other = np.zeros(n), np.zeros(n)
-    for p in range(len(i)):
-        b = j[p]
-        if phj[p] == gas:
-            own[i[p]] += m[b] * w[p]
+def deep_gas_average(sel, i, j, phj, liquid, gas, vol, w, gradw, rij, p, rho, body, share,
+                     dx, n):
+    """The interface row's pressures: for each row whose kernel sum is more than ``share``
+    liquid, the carried Shepard average of its gas neighbours deeper than ``dx/2`` along the
+    direction of the liquid, ``n_a = sum_{b liquid} V_b grad_a W_ab`` (normalised). Returns
+    the rows that got one and the averages. ``sel`` sorted by row, so a row's pairs are one
+    run of it."""
+    d = rij.shape[1]
+    done, out = np.zeros(n, np.bool_), np.zeros(n)
+    nrm = np.zeros(d)
+    start = 0
+    while start < len(sel):
+        a = i[sel[start]]
+        stop = start
+        liq, tot = 0.0, 0.0
+        for k in range(d):
+            nrm[k] = 0.0
+        while stop < len(sel) and i[sel[stop]] == a:
+            q = sel[stop]
+            vw = vol[j[q]] * w[q]
+            tot += vw
+            if phj[q] == liquid:
+                liq += vw
+                for k in range(d):
+                    nrm[k] += vol[j[q]] * gradw[q, k]
+            stop += 1
+        if liq > share * max(tot, 1e-300):
+            mag = 0.0
+            for k in range(d):
+                mag += nrm[k] * nrm[k]
+            mag = np.sqrt(mag)
+            num, den = 0.0, 0.0
+            for m in range(start, stop):
+                q = sel[m]
+                if phj[q] != gas:
+                    continue
+                s, carry = 0.0, 0.0
+                for k in range(d):
+                    if mag > 0.0:
+                        s -= nrm[k] / mag * rij[q, k]
+                    carry += body[k] * rij[q, k]
+                if s < -0.5 * dx:
+                    b = j[q]
+                    vw = vol[b] * w[q]
+                    num += vw * (p[b] + rho[b] * carry)
+                    den += vw
+            if den > 0.0:
+                done[a] = True
+                out[a] = num / den
+        start = stop
+    return done, out
+
+
+@njit(cache=True)
+def laplacian_rows(sel, i, j, phj, F, theta, vol, p, pos, row, n_rows, rho_l, liquid, wall,
+                   wall_unknown):
+    """The PPE's rows over the pairs ``sel`` of the liquid rows (``pos[a]`` a row's place among
+    them): ``c_ab = 2 V_b F_ab / (rho_L theta_ab)``, per row ``sum c``, ``sum c p_b`` over the
+    known neighbours and ``sum V_b |F_ab|``; and the CSR of the unknown neighbours (liquid, and
+    walls when ``wall_unknown``), each row's first slot left for its diagonal."""
+    cnt = np.zeros(n_rows, np.int64)
+    for q in sel:
+        if phj[q] == liquid or (wall_unknown and phj[q] == wall):
+            cnt[pos[i[q]]] += 1
+    indptr = np.zeros(n_rows + 1, np.int64)
+    for r in range(n_rows):
+        indptr[r + 1] = indptr[r] + cnt[r] + 1
+    cols = np.empty(indptr[n_rows], np.int64)
+    vals = np.empty(indptr[n_rows])
+    fill = indptr[:-1] + 1
+    csum, known, geo = np.zeros(n_rows), np.zeros(n_rows), np.zeros(n_rows)
+    for q in sel:
+        r, b = pos[i[q]], j[q]
+        c = 2.0 * vol[b] * F[q] / rho_l / theta[q]
+        geo[r] += vol[b] * abs(F[q])
+        csum[r] += c
+        if phj[q] == liquid or (wall_unknown and phj[q] == wall):
+            cols[fill[r]] = row[b]
+            vals[fill[r]] = c
+            fill[r] += 1
         else:
-            other[i[p]] += vol[b] * w[p]
-    return own, other
+            known[r] += c * p[b]
+    return indptr, cols, vals, csum, known, geo
+

@@ -27,11 +27,14 @@ class PairGeom:
     phi: np.ndarray = None   # phase of i and of j per pair (fixed between neighbour rebuilds)
     phj: np.ndarray = None
     sub: np.ndarray = None   # the pairs' indices in the full list, when this is a subset of it
+    # what depends only on the pair list and the phases (masks, subsets' indices): kept from
+    # step to step while the list is (make_geom's ``static``); and this step's subsets
     _masks: dict = field(default_factory=dict, repr=False)
+    _subsets: dict = field(default_factory=dict, repr=False)
 
     def pairs(self, a: int | None = None, b: int | None = None) -> np.ndarray:
         """The mask of the pairs whose row is of phase ``a`` and neighbour of phase ``b``
-        (None: any), made once per step and shared by every term that asks."""
+        (None: any), made once per pair list and shared by every term that asks."""
         key = (a, b)
         if key not in self._masks:
             mask = np.ones(len(self.i), bool)
@@ -53,10 +56,15 @@ class PairGeom:
         explicit ``mask`` (not shared)."""
         if mask is not None:
             return PairSubset(self, mask)
-        key = ("subset", phase)
-        if key not in self._masks:
-            self._masks[key] = PairSubset(self, self.pairs(phase))
-        return self._masks[key]
+        if phase not in self._subsets:
+            key = ("subset", phase)
+            if key not in self._masks:          # the indices, kept with the pair list
+                idx = np.flatnonzero(self.pairs(phase))
+                self._masks[key] = (idx, self.i[idx], self.j[idx], self.phj[idx])
+            sub = PairSubset(self, self._masks[key][0])
+            sub.i, sub.j, sub.phj = self._masks[key][1:]
+            self._subsets[phase] = sub
+        return self._subsets[phase]
 
 
 class PairSubset:
@@ -84,12 +92,16 @@ class PairSubset:
         return scatter_sum(self.i, v, self.n)
 
 
-def make_geom(i, j, x, kernel, h: float, n_owned: int, phi=None, phj=None) -> PairGeom:
+def make_geom(i, j, x, kernel, h: float, n_owned: int, phi=None, phj=None,
+              static: dict | None = None) -> PairGeom:
     """Recompute separations and kernel values of a fixed pair list at the current positions
-    (one compiled pass, :func:`~cisph_par.pairloops.geometry`)."""
+    (one compiled pass, :func:`~cisph_par.pairloops.geometry`). ``static`` (optional): a dict
+    the caller keeps for as long as the pair list and its phases do not change, in which the
+    phase masks and subsets' indices are kept from one step to the next."""
     from ..pairloops import geometry
     rij, r, w, gradw, F = geometry(i, j, x, kernel.shape_id, kernel.sigma(h), h, (0.01 * h) ** 2)
-    return PairGeom(i, j, rij, r, w, gradw, F, n_owned, phi, phj)
+    return PairGeom(i, j, rij, r, w, gradw, F, n_owned, phi, phj,
+                    _masks={} if static is None else static)
 
 
 def to_all_rows(g: PairGeom, owned: np.ndarray, exchange, who: str) -> np.ndarray:

@@ -38,8 +38,8 @@ import numpy as np
 
 from .. import GAS, LIQUID
 from . import PairGeom
-from ..pairloops import (carried_shepard, ghost_theta, liquid_support, outermost_above,
-                         scatter_scaled)
+from ..pairloops import (carried_shepard, deep_gas_average, ghost_theta, liquid_support,
+                         outermost_above, phase_share)
 from .numerics import scatter_reduce, scatter_sum, unit as _unit
 
 
@@ -135,7 +135,8 @@ def surface_distance(q, n_fs: np.ndarray, dx: float) -> np.ndarray:
     reads a single particle moved out of the surface as closer to it, so its pressure drops
     and the liquid under it pushes it further out (docs/validation.md, section 16); the
     surface is where the outermost particles are, half a spacing beyond them."""
-    return 0.5 * dx + outermost_above(q.i, q.phj, LIQUID, q.rij, q.w, n_fs, dx, q.n)
+    g = q._g
+    return 0.5 * dx + outermost_above(q.idx, g.i, g.phj, LIQUID, g.rij, g.w, n_fs, dx, q.n)
 
 
 def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_full: float,
@@ -148,8 +149,8 @@ def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_fu
     n = g.n_owned
     q = g.subset(LIQUID)
     self_w = vol[:n] * w0
-    total, own, to_gas, to_fs, geo_sum = liquid_support(q.i, q.j, q.phj, GAS, vol, q.w,
-                                                        q.gradw, q.F, n)
+    total, own, to_gas, to_fs, geo_sum = liquid_support(q.idx, g.i, g.j, g.phj, GAS, vol, g.w,
+                                                        g.gradw, g.F, n)
     total += self_w
     # the liquid's own share of a full kernel sum: the interface then sits half a spacing past
     # the liquid's last row whatever the gas's compression (the share of the present sum moves
@@ -163,8 +164,7 @@ def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_fu
     d_fs = np.minimum(np.maximum(tables.distance(total / sigma0), floor * dx),
                       surface_distance(q, n_fs, dx))
     # theta per liquid-gas pair: the gas particle's normal distance beyond the interface
-    th = np.ones(len(g.i))
-    th[q.idx] = ghost_theta(q.i, q.phj, GAS, q.rij, n_gas, d_gas, floor)
+    th = ghost_theta(q.idx, g.i, g.phj, GAS, g.rij, n_gas, d_gas, floor, len(g.i))
     M, Q = tables.moments(d_fs)
     liq = np.zeros(n, bool)
     liq[q.i] = True
@@ -182,17 +182,19 @@ def liquid_boundary(g: PairGeom, vol: np.ndarray, w0: float, sigma0: float, g_fu
     return LiquidBoundary(th, w_pen, liq, miss_vec, miss_mat)
 
 
-def carried_average(i, j, use, weight, p, rho, rij, body, n: int) -> tuple:
-    """``(num, den)`` per owned row of the Shepard average of the neighbours' pressures over the
-    pairs where ``use`` holds, with the pair weights ``weight``, each ``p_b`` carried to the
+def carried_average(q, use: np.ndarray, vol: np.ndarray, p: np.ndarray, rho, body) -> tuple:
+    """``(num, den)`` per owned row of the Shepard average ``sum V_b W_ab p_b / sum V_b W_ab`` of
+    the neighbours' pressures over the pairs of the subset ``q`` (a
+    :class:`~cisph_par.physics.PairSubset`) where ``use`` holds, each ``p_b`` carried to the
     row's position along the hydrostatic gradient of a body force ``body``
     (``p_b + rho_b body . r_ab``; ``p_b`` itself without one). Why carried: the interface row,
     the bulk band and the walls average gas pressures from a few spacings away, and under
     gravity those differ from the row's own by the gas's weight; carried, a gas at rest in
     hydrostatic balance is seen at its exact pressure."""
-    body = np.zeros(rij.shape[1]) if body is None else np.asarray(body, float)
+    g = q._g
+    body = np.zeros(g.rij.shape[1]) if body is None else np.asarray(body, float)
     rho = p if rho is None else rho          # multiplied by a zero body force then
-    return carried_shepard(i, j, use, weight, p, rho, rij, body, n)
+    return carried_shepard(q.idx, g.i, g.j, use, vol, g.w, p, rho, g.rij, body, q.n)
 
 
 def interface_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, dx: float,
@@ -211,24 +213,12 @@ def interface_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, dx: floa
     10:1 here) keeps small; the hydrostatic part of ``G`` under a body force ``body`` (with the
     densities ``rho``) is carried exactly (:func:`carried_average`).
     """
-    n = g.n_owned
     q = g.subset(GAS)
-    liq_j = q.phj == LIQUID
-    vw = vol[q.j] * q.w
-    frac = q.sum(np.where(liq_j, vw, 0.0)) / np.maximum(q.sum(vw), 1e-300)
-    flagged = np.zeros(n, bool)
-    flagged[q.i] = True
-    flagged &= frac > share
-    out = p[:n].copy()
-    keep = flagged[q.i]                          # only the flagged rows' pairs matter from here
-    i, j, rij, vwk = q.i[keep], q.j[keep], q.rij[keep], vw[keep]
-    lj = liq_j[keep]
-    nrm, _ = _unit(scatter_scaled(i, np.where(lj, vol[j], 0.0), q.gradw[keep], n))
-    s = -np.einsum("pk,pk->p", nrm[i], rij)
-    deep = (q.phj[keep] == GAS) & (s < -0.5 * dx)
-    psum, wsum = carried_average(i, j, deep, vwk, p, rho, rij, body, n)
-    use = flagged & (wsum > 0)
-    out[use] = psum[use] / wsum[use]
+    body = np.zeros(g.rij.shape[1]) if body is None else np.asarray(body, float)
+    done, avg = deep_gas_average(q.idx, g.i, g.j, g.phj, LIQUID, GAS, vol, g.w, g.gradw, g.rij,
+                                 p, p if rho is None else rho, body, share, dx, g.n_owned)
+    out = p[:g.n_owned].copy()
+    out[done] = avg[done]
     return out
 
 
@@ -254,23 +244,22 @@ def bulk_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, exchange,
     """
     n = g.n_owned
     q = g.subset(GAS)
-    gas_j, liq_j = q.phj == GAS, q.phj == LIQUID
-    vw = vol[q.j] * q.w
+    gas_j = q.phj == GAS
     is_gas = np.zeros(n, bool)
     is_gas[q.i] = True
-    frac = q.sum(np.where(liq_j, vw, 0.0)) / np.maximum(q.sum(vw), 1e-300)
-    near = is_gas & (frac > share)
+    liq, total = phase_share(q.idx, g.i, g.j, g.phj, LIQUID, vol, g.w, n)
+    near = is_gas & (liq / np.maximum(total, 1e-300) > share)
     near_all = exchange(near.astype(float)) > 0.5
-    nxt = is_gas & ~near & (q.sum(np.where(gas_j & near_all[q.j], 1.0, 0.0)) > 0)
+    nxt = is_gas & ~near & (np.bincount(q.i[gas_j & near_all[q.j]], minlength=n) > 0)
     nxt_all = exchange(nxt.astype(float)) > 0.5
     out = p[:n].copy()
     far = gas_j & ~near_all[q.j] & ~nxt_all[q.j]
-    psum, wsum = carried_average(q.i, q.j, far, vw, p, rho, q.rij, body, n)
+    psum, wsum = carried_average(q, far, vol, p, rho, body)
     use = nxt & (wsum > 0)
     out[use] = psum[use] / wsum[use]
     p_all = exchange(out)
     src = gas_j & nxt_all[q.j]
-    psum, wsum = carried_average(q.i, q.j, src, vw, p_all, rho, q.rij, body, n)
+    psum, wsum = carried_average(q, src, vol, p_all, rho, body)
     use = near & (wsum > 0)
     out[use] = psum[use] / wsum[use]
     return out

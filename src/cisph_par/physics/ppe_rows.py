@@ -62,40 +62,23 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     :func:`~.walls.wall_rows`, which carries the flux through the wall), in the Laplacian; the
     divergence sums over the liquid only.
     """
+    from ..pairloops import laplacian_rows
     q = _liquid_pairs(g, pairs_liq)
-    i, j, F = q.i, q.j, q.F
-    c = 2.0 * vol[j] * F / rho_l                       # <= 0
-    liq_j = q.phj == LIQUID
-    unk_j = liq_j | (q.phj == WALL) if wall_unknown else liq_j
-    n = g.n_owned
-    if ghost is not None:
-        c = c / ghost.theta[q.idx]
-        missing = ghost.w_pen[liq_rows]
-    else:
-        geo = np.bincount(i, weights=vol[j] * np.abs(F), minlength=n)[liq_rows]
-        missing = np.maximum(g_full - geo, 0.0)
-    csum = np.bincount(i, weights=c, minlength=n)[liq_rows]
+    n_rows = len(liq_rows)
+    pos = np.full(g.n_owned, -1, np.int64)
+    pos[liq_rows] = np.arange(n_rows)
+    theta = ghost.theta if ghost is not None else np.ones(len(g.i))
+    indptr, cols, vals, csum, known, geo = laplacian_rows(
+        q.idx, g.i, g.j, g.phj, g.F, theta, vol, p, pos, row, n_rows, rho_l, LIQUID, WALL,
+        wall_unknown)
+    missing = ghost.w_pen[liq_rows] if ghost is not None else np.maximum(g_full - geo, 0.0)
     wpen = -(2.0 / rho_l) * missing
     div = projection_source(g, vol, ustar, liq_rows, pairs_liq, target_div, memory, corrected)
-    known = np.bincount(i, weights=np.where(unk_j, 0.0, c * p[j]), minlength=n)[liq_rows]
     # A p = b with A = -L:  -(csum + w) p_a + sum_liq c_ab p_b = -div/dt - sum_known c p_b - w P_inf
     rhs = -div / dt - known - wpen * p_inf
-    diag = -(csum + wpen)
-    # CSR: per row, the diagonal first, then its liquid neighbours
-    ii = i[unk_j]
-    cnt = np.bincount(ii, minlength=n)[liq_rows]
-    indptr = np.zeros(len(liq_rows) + 1, np.int64)
-    np.cumsum(cnt + 1, out=indptr[1:])
-    nnz = int(indptr[-1])
-    cols = np.empty(nnz, np.int64)
-    vals = np.empty(nnz)
-    start = indptr[:-1]
-    cols[start] = row[liq_rows]
-    vals[start] = diag
-    offd = np.ones(nnz, bool)
-    offd[start] = False
-    cols[offd] = row[j[unk_j]]
-    vals[offd] = c[unk_j]
+    # CSR: per row, the diagonal first, then its unknown neighbours
+    cols[indptr[:-1]] = row[liq_rows]
+    vals[indptr[:-1]] = -(csum + wpen)
     return indptr, cols, vals, rhs
 
 

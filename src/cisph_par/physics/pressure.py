@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from .. import GAS, LIQUID, WALL
+from ..pairloops import corrected_sums, pressure_sum, seen_pressures
 from . import PairGeom
-from ..pairloops import corrected_sums, scatter_scaled
 
 
 def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
@@ -43,28 +43,16 @@ def pressure_accel(g: PairGeom, p: np.ndarray, rho: np.ndarray, vol: np.ndarray,
     :func:`~.walls.wall_presence`).
     """
     n = g.n_owned
-    pj = p[g.j]
-    if p_wall is not None:
-        pj = np.where(g.pairs(LIQUID, WALL), p_wall[g.j], pj)
-    if p_seen is not None:
-        pj = np.where(g.pairs(LIQUID, GAS), p_seen[g.j], pj)
-    if jump is not None:
-        # Young-Laplace across the interface: the liquid sees gas values less sigma kappa, the
-        # gas sees liquid values plus sigma kappa (``jump`` holds sigma kappa on every row)
-        pj = pj - np.where(g.pairs(LIQUID, GAS), jump[g.j], 0.0) \
-            + np.where(g.pairs(GAS, LIQUID), jump[g.j], 0.0)
-    if ghost is not None:
-        lg = g.pairs(LIQUID, GAS)
-        pi = p[g.i]
-        pj = np.where(lg, pi + (pj - pi) / ghost.theta, pj)
-    coef = np.where(g.pairs(GAS), p[g.i] + pj, np.where(g.pairs(LIQUID), pj - p_inf, 0.0))
-    vj = vol[g.j] if vol_liq is None else np.where(g.pairs(LIQUID), vol_liq[g.j], vol[g.j])
+    use = np.array([p_wall is not None, p_seen is not None, jump is not None, ghost is not None])
+    pj = seen_pressures(g.i, g.j, g.phi, g.phj, p, p if p_wall is None else p_wall,
+                        p if p_seen is None else p_seen, p if jump is None else jump,
+                        g.r if ghost is None else ghost.theta, use, LIQUID, GAS, WALL)
     corrected = ghost is not None and ghost.corrected is not None and ghost.corrected.any()
     # the plain sum only where the corrected gradient does not replace it
-    c = vj * coef
-    if corrected:
-        c = np.where(ghost.corrected[g.i], 0.0, c)
-    out = -scatter_scaled(g.i, c, g.gradw, n) / (rho[:n] * moment)[:, None]
+    skip = ghost.corrected if corrected else np.zeros(n, bool)
+    s = pressure_sum(g.i, g.j, g.phi, pj, p, vol, vol if vol_liq is None else vol_liq, skip,
+                     p_inf, LIQUID, GAS, g.gradw, n)
+    out = -s / (rho[:n] * moment)[:, None]
     if corrected:
         rows = ghost.corrected
         out[rows] = -corrected_gradient(g, p, pj, vol if vol_liq is None else vol_liq, rows,

@@ -25,8 +25,8 @@ def wall_pressure(g: PairGeom, p: np.ndarray, fallback: float, rho=None,
 
     Wall rows with no gas within reach get ``fallback``; they take part in no gas sum.
     """
-    num, den = carried_average(g.i, g.j, g.pairs(None, GAS), g.w, p, rho, g.rij, body,
-                               g.n_owned)
+    q = g.subset()
+    num, den = carried_average(q, g.pairs(None, GAS), np.ones(len(p)), p, rho, body)
     return np.where(den > 0, num / np.where(den > 0, den, 1.0), fallback)
 
 
