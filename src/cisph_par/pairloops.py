@@ -100,13 +100,16 @@ def scatter_scaled(i, c, vec, n):
 
 
 @njit(cache=True)
-def scatter_difference(i, j, c, v, n):
-    """``out[a] = sum_p c_p (v_a - v_b)`` over the pairs of row ``a``, ``v`` (rows, k)."""
+def viscous_sum(i, j, nu, vol, F, v, n):
+    """``out[a] = sum_b 2 nu_ab V_b F_ab (v_a - v_b)`` over the pairs of row ``a``."""
     out = np.zeros((n, v.shape[1]))
     for p in range(len(i)):
-        a, b, cp = i[p], j[p], c[p]
+        if nu[p] == 0.0:
+            continue
+        a, b = i[p], j[p]
+        c = 2.0 * nu[p] * vol[b] * F[p]
         for k in range(v.shape[1]):
-            out[a, k] += cp * (v[a, k] - v[b, k])
+            out[a, k] += c * (v[a, k] - v[b, k])
     return out
 
 
@@ -141,21 +144,6 @@ def corrected_sums(i, j, rows, vol, gradw, rij, pj, p, n):
             for m in range(d):
                 M[a, k, m] -= rij[q, k] * v * gradw[q, m]
     return D, M
-
-
-@njit(cache=True)
-def divergence(i, j, use, vol, gradw, u, n):
-    """``div(u)_a = -sum_b V_b (u_a - u_b) . grad_a W_ab`` over the pairs where ``use`` holds."""
-    out = np.zeros(n)
-    for p in range(len(i)):
-        if not use[p]:
-            continue
-        a, b = i[p], j[p]
-        s = 0.0
-        for k in range(gradw.shape[1]):
-            s += (u[a, k] - u[b, k]) * gradw[p, k]
-        out[a] -= vol[b] * s
-    return out
 
 
 @njit(cache=True)
@@ -399,4 +387,19 @@ def laplacian_rows(sel, i, j, phj, F, theta, vol, p, pos, row, n_rows, rho_l, li
         else:
             known[r] += c * p[b]
     return indptr, cols, vals, csum, known, geo
+
+
+@njit(cache=True)
+def divergence(sel, i, j, phj, liquid, vol, gradw, u, n):
+    """``div(u)_a = -sum_{b liquid} V_b (u_a - u_b) . grad_a W_ab`` over the pairs ``sel``."""
+    out = np.zeros(n)
+    for p in sel:
+        if phj[p] != liquid:
+            continue
+        a, b = i[p], j[p]
+        s = 0.0
+        for k in range(gradw.shape[1]):
+            s += (u[a, k] - u[b, k]) * gradw[p, k]
+        out[a] -= vol[b] * s
+    return out
 

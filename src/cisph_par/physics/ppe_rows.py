@@ -90,16 +90,17 @@ def projection_source(g: PairGeom, vol: np.ndarray, u: np.ndarray, liq_rows: np.
     ``target_div``); of ``u*`` it is the PPE's source, of the projected velocity its defect.
     ``corrected`` (optional, per owned row ``m M_a^{-1}``, :func:`divergence_correction`):
     each pair's kernel gradient taken times its row's matrix."""
-    q = _liquid_pairs(g, pairs_liq)
-    i, j = q.i, q.j
-    liq_j = q.phj == LIQUID
-    gw, n = q.gradw, g.n_owned
-    if corrected is not None:
-        gw = np.einsum("pkl,pl->pk", corrected[i], gw)
-    div = _liquid_divergence(u, i, j, liq_j, vol, gw, n)[liq_rows]
+    from ..pairloops import divergence
+    q, n = _liquid_pairs(g, pairs_liq), g.n_owned
+    if corrected is None:       # the pair arrays in place
+        pairs = (q.idx, g.i, g.j, g.phj, LIQUID, vol, g.gradw)
+    else:                       # each pair's gradient times its row's matrix
+        gw = np.einsum("pkl,pl->pk", corrected[q.i], q.gradw)
+        pairs = (np.arange(len(q.idx)), q.i, q.j, q.phj, LIQUID, vol, gw)
+    div = divergence(*pairs, np.ascontiguousarray(u), n)[liq_rows]
     if memory is not None and np.any(memory[1] > 0.0):
         beta = memory[1]
-        div = div - beta * _liquid_divergence(memory[0], i, j, liq_j, vol, gw, n)[liq_rows]
+        div = div - beta * divergence(*pairs, np.ascontiguousarray(memory[0]), n)[liq_rows]
         if target_div is not None:
             target_div = (1.0 - beta) * target_div
     return div if target_div is None else div - target_div
@@ -138,13 +139,6 @@ def divergence_correction(g: PairGeom, vol: np.ndarray, pairs_liq: np.ndarray | 
     out = np.broadcast_to(np.eye(dim), (n, dim, dim)).copy()
     out[liq_rows[ok]] = inv_small(M[ok])
     return out
-
-
-def _liquid_divergence(u: np.ndarray, i: np.ndarray, j: np.ndarray, liq_j: np.ndarray,
-                       vol: np.ndarray, gw: np.ndarray, n: int) -> np.ndarray:
-    """``div(u)_a = -sum_{b liquid} V_b u_ab . grad_a W_ab`` for every owned row."""
-    from ..pairloops import divergence
-    return divergence(i, j, liq_j, vol, np.ascontiguousarray(gw), np.ascontiguousarray(u), n)
 
 
 def _liquid_pairs(g: PairGeom, pairs_liq=None):

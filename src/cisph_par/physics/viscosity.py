@@ -25,10 +25,9 @@ def viscous_accel(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarr
     rows outward, where the bulk feels next to nothing (docs/validation.md, "The gas's
     viscosity").
     """
-    from ..pairloops import scatter_difference
-    coef = 2.0 * nu_pair * vol[g.j] * g.F
-    return scatter_difference(g.i, g.j, coef, np.ascontiguousarray(v, float), g.n_owned) \
-        / np.reshape(moment, (-1, 1))
+    from ..pairloops import viscous_sum
+    return viscous_sum(g.i, g.j, nu_pair, vol, g.F, np.ascontiguousarray(v, float),
+                       g.n_owned) / np.reshape(moment, (-1, 1))
 
 
 def pair_viscosity(phi: np.ndarray, phj: np.ndarray, nu: dict, cross: dict | None = None
