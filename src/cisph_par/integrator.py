@@ -515,7 +515,7 @@ class Simulation:
         near = np.zeros(n, bool)
         near[g.i[g.pairs(LIQUID, GAS) & (g.w > 0)]] = True
         p = parts.p[:n].copy()
-        p[near] = wall_pressure(g, parts.p, 0.0, parts.rho, self.body_force)[near]
+        p[near] = wall_pressure(g, parts.p, 0.0, parts.rho, self.body_force, LIQUID)[near]
         if jump:
             p[near] -= parts.f["jump_held"][:n][near]
         return self.exchange(p)
@@ -542,9 +542,14 @@ class Simulation:
     def _local_problem(self) -> str:
         """A message naming the first non-finite value or escaped particle on this rank, or ''."""
         parts, n = self.parts, self.parts.n_owned
-        bad = ~(np.all(np.isfinite(parts.v[:n]), axis=1) & np.isfinite(parts.p[:n]))
         lo, hi = np.asarray(self.cfg.domain.lower), np.asarray(self.cfg.domain.upper)
         per = np.asarray(self.cfg.domain.periodic)
+        x = parts.x[:n]
+        # the common case in a few whole-array reductions (every step and gas sub-step)
+        if n == 0 or (math.isfinite(float(parts.v[:n].sum()) + float(parts.p[:n].sum()))
+                      and np.all(per | ((x.min(axis=0) >= lo) & (x.max(axis=0) <= hi)))):
+            return ""
+        bad = ~(np.all(np.isfinite(parts.v[:n]), axis=1) & np.isfinite(parts.p[:n]))
         out = np.any(((parts.x[:n] < lo) | (parts.x[:n] > hi)) & ~per, axis=1)
         for mask, what in ((bad, "non-finite velocity or pressure"),
                            (out, "a particle left the domain")):

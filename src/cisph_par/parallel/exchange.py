@@ -11,13 +11,16 @@ from ..particles import Particles
 from .decomp import Decomposition
 
 
-def _alltoallv(comm, send: np.ndarray, counts: np.ndarray) -> tuple:
-    """Exchange rows of a float64 matrix; ``counts[r]`` rows go to rank r (rows sorted by r)."""
+def _alltoallv(comm, send: np.ndarray, counts: np.ndarray, rcounts=None) -> tuple:
+    """Exchange rows of a float64 matrix; ``counts[r]`` rows go to rank r (rows sorted by r).
+    ``rcounts`` (optional): the rows that will come from each rank, when the caller knows them
+    (a halo's refresh); otherwise exchanged first."""
     from mpi4py import MPI
     ncols = send.shape[1] if send.ndim == 2 else 1
     counts = np.asarray(counts, np.int64)
-    rcounts = np.empty_like(counts)
-    comm.Alltoall(counts, rcounts)
+    if rcounts is None:
+        rcounts = np.empty_like(counts)
+        comm.Alltoall(counts, rcounts)
     sc, rc = counts * ncols, rcounts * ncols
     sd = np.concatenate([[0], np.cumsum(sc)[:-1]])
     rd = np.concatenate([[0], np.cumsum(rc)[:-1]])
@@ -62,6 +65,7 @@ class Halo:
         self.send_counts = send_counts    # rows per destination rank
         self.n_owned = n_owned
         self.n_ghost = n_ghost
+        self.recv_counts = None           # rows from each rank (known once built)
 
     def update(self, parts: Particles, names) -> None:
         """Refresh the named fields of the ghosts from their owners (same order as built)."""
@@ -70,7 +74,7 @@ class Halo:
         if "x" in names:
             c = sum(parts.dim if parts.kinds[k][1] else 1 for k in names[: names.index("x")])
             buf[:, c:c + parts.dim] += self.send_shift
-        recv, _ = _alltoallv(self.comm, buf, self.send_counts)
+        recv, _ = _alltoallv(self.comm, buf, self.send_counts, self.recv_counts)
         for k, arr in parts.unpack(names, recv).items():
             parts.f[k][self.n_owned:] = arr
 
@@ -107,7 +111,7 @@ def build_halo(parts: Particles, decomp: Decomposition, comm, rc: float,
     buf = parts.pack(names, send_idx)
     c = sum(parts.dim if parts.kinds[k][1] else 1 for k in names[: names.index("x")])
     buf[:, c:c + parts.dim] += send_shift
-    recv, _ = _alltoallv(comm, buf, counts)
+    recv, halo.recv_counts = _alltoallv(comm, buf, counts)
     parts.append(parts.unpack(names, recv), as_owned=False)
     halo.n_ghost = parts.n_ghost
     return halo

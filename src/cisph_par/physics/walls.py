@@ -18,15 +18,16 @@ from .numerics import inv_small, scatter_sum
 
 
 def wall_pressure(g: PairGeom, p: np.ndarray, fallback: float, rho=None,
-                  body=None) -> np.ndarray:
+                  body=None, rows: int | None = WALL) -> np.ndarray:
     """``p_w = sum_{b gas} p_b W_wb / sum_{b gas} W_wb`` for each owned particle (use wall rows),
     each ``p_b`` carried to the wall's height along a body force's hydrostatic gradient
     (``p_b + rho_b body . r_wb``) when there is one.
 
     Wall rows with no gas within reach get ``fallback``; they take part in no gas sum.
+    ``rows``: the phase whose rows are averaged (None: every row); the others get ``fallback``.
     """
-    q = g.subset()
-    num, den = carried_average(q, g.pairs(None, GAS), np.ones(len(p)), p, rho, body)
+    q = g.subset(rows)
+    num, den = carried_average(q, q.phj == GAS, np.ones(len(p)), p, rho, body)
     return np.where(den > 0, num / np.where(den > 0, den, 1.0), fallback)
 
 
