@@ -68,13 +68,27 @@ def geometry(i, j, x, kind, sigma, h, eps2):
 
 
 @njit(cache=True)
-def kernel_values(r, use, kind, sigma, h):
-    """``W(r)`` of the shape ``kind`` on the pairs where ``use`` holds, 0 elsewhere."""
-    out = np.zeros(len(r))
-    for p in range(len(r)):
-        if use[p]:
-            out[p] = sigma * _shape(kind, r[p] / h)[0]
-    return out
+def geometry_2d(i, j, x, kind, sigma, h, eps2):
+    """:func:`geometry` written out for ``dim = 2`` (the common case; a third faster than the
+    loop over the dimension)."""
+    npair = len(i)
+    rij = np.empty((npair, 2))
+    r = np.empty(npair)
+    w = np.empty(npair)
+    gradw = np.empty((npair, 2))
+    F = np.empty(npair)
+    for p in range(npair):
+        a, b = i[p], j[p]
+        d0, d1 = x[a, 0] - x[b, 0], x[a, 1] - x[b, 1]
+        s = d0 * d0 + d1 * d1
+        rr = np.sqrt(s)
+        f, df = _shape(kind, rr / h)
+        dw = sigma / h * df
+        rij[p, 0], rij[p, 1], r[p], w[p] = d0, d1, rr, sigma * f
+        g = dw / rr if rr > 0.0 else 0.0
+        gradw[p, 0], gradw[p, 1] = d0 * g, d1 * g
+        F[p] = dw * rr / (s + eps2)
+    return rij, r, w, gradw, F
 
 
 @njit(cache=True)
@@ -147,15 +161,19 @@ def corrected_sums(i, j, rows, vol, gradw, rij, pj, p, n):
 
 
 @njit(cache=True)
-def gas_density_sums(i, j, phj, gas, m, vol, w, n):
-    """Per row, ``sum_{b gas} m_b W_ab`` and ``sum_{b not gas} V_b W_ab``."""
+def gas_density_sums(i, j, phi, phj, gas, m, vol, w, r, kind, sigma, h, n):
+    """Per gas row, ``sum_{b gas} m_b W_ab`` and ``sum_{b not gas} V_b W_ab``: with the pairs'
+    ``W`` (``kind`` < 0), or with the kernel shape ``kind`` (``sigma``, ``h``) at ``r``."""
     own, other = np.zeros(n), np.zeros(n)
     for p in range(len(i)):
+        if phi[p] != gas:
+            continue
+        wp = w[p] if kind < 0 else sigma * _shape(kind, r[p] / h)[0]
         b = j[p]
         if phj[p] == gas:
-            own[i[p]] += m[b] * w[p]
+            own[i[p]] += m[b] * wp
         else:
-            other[i[p]] += vol[b] * w[p]
+            other[i[p]] += vol[b] * wp
     return own, other
 
 

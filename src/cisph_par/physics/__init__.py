@@ -98,8 +98,9 @@ def make_geom(i, j, x, kernel, h: float, n_owned: int, phi=None, phj=None,
     (one compiled pass, :func:`~cisph_par.pairloops.geometry`). ``static`` (optional): a dict
     the caller keeps for as long as the pair list and its phases do not change, in which the
     phase masks and subsets' indices are kept from one step to the next."""
-    from ..pairloops import geometry
-    rij, r, w, gradw, F = geometry(i, j, x, kernel.shape_id, kernel.sigma(h), h, (0.01 * h) ** 2)
+    from ..pairloops import geometry, geometry_2d
+    loop = geometry_2d if x.shape[1] == 2 else geometry
+    rij, r, w, gradw, F = loop(i, j, x, kernel.shape_id, kernel.sigma(h), h, (0.01 * h) ** 2)
     return PairGeom(i, j, rij, r, w, gradw, F, n_owned, phi, phj,
                     _masks={} if static is None else static)
 

@@ -9,7 +9,7 @@ from .model import Model
 
 
 def gas_density(g: PairGeom, m: np.ndarray, vol: np.ndarray, w0: float,
-                sigma0: float, w=None) -> np.ndarray:
+                sigma0: float, kernel=None) -> np.ndarray:
     """Gas-only summation, corrected for the kernel volume the non-gas neighbours take.
 
     ``rho_a = (m_a W(0) + sum_{b gas} m_b W_ab) / (sigma_0 - sum_{b non-gas} V_b W_ab)``, with
@@ -21,17 +21,19 @@ def gas_density(g: PairGeom, m: np.ndarray, vol: np.ndarray, w0: float,
     density under compression"). Returned for every owned particle; only gas rows are
     meaningful.
 
-    ``w`` (per pair, optional; ``w0`` and ``sigma0`` must match it): the values of a separate
-    density kernel. Why: a sum's lattice error changes with the spacing, so the summed density
-    does not follow a compression exactly, and the factor by which it follows is the gas's
-    stiffness. Of the three kernels the quintic spline follows it most closely
+    ``kernel`` (optional, ``(kernel, h)``; ``w0`` and ``sigma0`` must match it): a separate
+    density kernel, evaluated in the sum. Why: a sum's lattice error changes with the spacing,
+    so the summed density does not follow a compression exactly, and the factor by which it
+    follows is the gas's stiffness. Of the three kernels the quintic spline follows it most closely
     (docs/validation.md, "The summed gas density under compression"). See
     :func:`density_kernel`.
     """
-    n = g.n_owned
-    w = g.w if w is None else w
     from ..pairloops import gas_density_sums
-    own, other = gas_density_sums(g.i, g.j, g.phj, GAS, m, vol, w, n)
+    n = g.n_owned
+    k, h = kernel if kernel is not None else (None, 1.0)
+    own, other = gas_density_sums(g.i, g.j, g.phi, g.phj, GAS, m, vol, g.w, g.r,
+                                  -1 if k is None else k.shape_id,
+                                  1.0 if k is None else k.sigma(h), h, n)
     num = m[:n] * w0 + own
     return num / np.maximum(sigma0 - other, 0.05 * sigma0)
 
@@ -87,9 +89,7 @@ class GasLaw(Model):
         if self.rho_kernel is None:
             return gas_density(g, sim.parts.m, vol, sim.w0, self.sigma0)
         k, h, w0, sigma0 = self.rho_kernel
-        from ..pairloops import kernel_values
-        w = kernel_values(g.r, g.pairs(GAS), k.shape_id, k.sigma(h), h)   # gas rows need it
-        return gas_density(g, sim.parts.m, vol, w0, sigma0, w)
+        return gas_density(g, sim.parts.m, vol, w0, sigma0, (k, h))
 
     def state(self, sim, st) -> None:
         parts, n = sim.parts, sim.parts.n_owned
