@@ -146,3 +146,24 @@ def test_laplacian_rows_csr():
             assert csum[r] == pytest.approx(c.sum())
             assert known[r] == pytest.approx(np.sum(c[~unk] * p[j[mine][~unk]]))
             assert geo[r] == pytest.approx(np.sum(vol[j[mine]] * np.abs(F[mine])))
+
+
+def test_a_steps_pair_arrays_are_freed_without_the_cyclic_collector():
+    """Each step's geometry (and its per-phase subsets) is freed by reference counting alone:
+    a cycle between them once held every step's pair arrays until Python's cyclic collector
+    ran, and a 3D run ran out of memory."""
+    import gc
+    from mpi4py import MPI
+    from cisph_par import config
+    from cisph_par.integrator import Simulation
+    from cisph_par.physics import PairGeom
+    sim = Simulation(config.load("config/planar_rp_1000.toml", []), MPI.COMM_SELF, [])
+    gc.collect()
+    gc.disable()
+    try:
+        for _ in range(5):
+            sim.step()
+        alive = sum(isinstance(o, PairGeom) for o in gc.get_objects())
+    finally:
+        gc.enable()
+    assert alive <= 1

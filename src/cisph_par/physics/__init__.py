@@ -7,6 +7,7 @@ particles) and returns per-owned-particle arrays. Conventions (docs/method.md): 
 """
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,7 +76,9 @@ class PairSubset:
     _FIELDS = ("i", "j", "w", "gradw", "rij", "phj", "F", "r")
 
     def __init__(self, g: PairGeom, mask: np.ndarray):
-        self._g = g
+        # a weak reference: the geometry keeps its subsets, and a cycle would hold every
+        # step's pair arrays until the cyclic collector ran (a 3D run ran out of memory)
+        self._g = weakref.ref(g)
         mask = np.asarray(mask)
         self.idx = np.flatnonzero(mask) if mask.dtype == bool else mask   # a mask or indices
         self.n = g.n_owned
@@ -83,9 +86,14 @@ class PairSubset:
     def __getattr__(self, name: str):
         if name not in PairSubset._FIELDS:
             raise AttributeError(name)
-        value = getattr(self._g, name)[self.idx]
+        value = getattr(self.geom, name)[self.idx]
         setattr(self, name, value)
         return value
+
+    @property
+    def geom(self) -> PairGeom:
+        """The geometry these pairs are a subset of."""
+        return self._g()
 
     def sum(self, v: np.ndarray) -> np.ndarray:
         from .numerics import scatter_sum

@@ -135,7 +135,7 @@ def surface_distance(q, n_fs: np.ndarray, dx: float) -> np.ndarray:
     reads a single particle moved out of the surface as closer to it, so its pressure drops
     and the liquid under it pushes it further out (docs/validation.md, section 16); the
     surface is where the outermost particles are, half a spacing beyond them."""
-    g = q._g
+    g = q.geom
     return 0.5 * dx + outermost_above(q.idx, g.i, g.phj, LIQUID, g.rij, g.w, n_fs, dx, q.n)
 
 
@@ -191,7 +191,7 @@ def carried_average(q, use: np.ndarray, vol: np.ndarray, p: np.ndarray, rho, bod
     the bulk band and the walls average gas pressures from a few spacings away, and under
     gravity those differ from the row's own by the gas's weight; carried, a gas at rest in
     hydrostatic balance is seen at its exact pressure."""
-    g = q._g
+    g = q.geom
     body = np.zeros(g.rij.shape[1]) if body is None else np.asarray(body, float)
     rho = p if rho is None else rho          # multiplied by a zero body force then
     return carried_shepard(q.idx, g.i, g.j, use, vol, g.w, p, rho, g.rij, body, q.n)
