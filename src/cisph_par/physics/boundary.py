@@ -192,6 +192,8 @@ def carried_average(q, use: np.ndarray, vol: np.ndarray, p: np.ndarray, rho, bod
     gravity those differ from the row's own by the gas's weight; carried, a gas at rest in
     hydrostatic balance is seen at its exact pressure."""
     g = q.geom
+    if body is not None and rho is None:
+        raise ValueError("carried_average: a body force needs the densities `rho`")
     body = np.zeros(g.rij.shape[1]) if body is None else np.asarray(body, float)
     rho = p if rho is None else rho          # multiplied by a zero body force then
     return carried_shepard(q.idx, g.i, g.j, use, vol, g.w, p, rho, g.rij, body, q.n)
@@ -214,6 +216,8 @@ def interface_gas_pressure(g: PairGeom, vol: np.ndarray, p: np.ndarray, dx: floa
     densities ``rho``) is carried exactly (:func:`carried_average`).
     """
     q = g.subset(GAS)
+    if body is not None and rho is None:
+        raise ValueError("interface_gas_pressure: a body force needs the densities `rho`")
     body = np.zeros(g.rij.shape[1]) if body is None else np.asarray(body, float)
     done, avg = deep_gas_average(q.idx, g.i, g.j, g.phj, LIQUID, GAS, vol, g.w, g.gradw, g.rij,
                                  p, p if rho is None else rho, body, share, dx, g.n_owned)

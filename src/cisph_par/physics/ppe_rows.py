@@ -67,6 +67,8 @@ def assemble_rows(g: PairGeom, row: np.ndarray, vol: np.ndarray,
     n_rows = len(liq_rows)
     pos = np.full(g.n_owned, -1, np.int64)
     pos[liq_rows] = np.arange(n_rows)
+    if pairs_liq is not None and len(q.idx) and pos[q.i].min() < 0:
+        raise ValueError("assemble_rows: `pairs_liq` has pairs of rows not in `liq_rows`")
     theta = ghost.theta if ghost is not None else np.ones(len(g.i))
     indptr, cols, vals, csum, known, geo = laplacian_rows(
         q.idx, g.i, g.j, g.phj, g.F, theta, vol, p, pos, row, n_rows, rho_l, LIQUID, WALL,
