@@ -14,7 +14,7 @@ import socket
 from .config import Config, shape_bounds
 from .errors import InputError
 
-BYTES_PER_PARTICLE = {2: 5.6e3, 3: 25e3}   # measured 4.9 and 22 kB peak, with 15% margin
+BYTES_PER_PARTICLE = {2: 5.6e3, 3: 35e3}   # measured 3.9-4.9 and 30 kB peak, 15% margin
 BYTES_PER_RANK = 2.5e8
 
 
