@@ -93,6 +93,26 @@ def test_fields_rewrite_same_time_and_append_without_t_restart(tmp_path):
     assert (tmp_path / "fields.xdmf").read_text().count("<Time ") == 3
 
 
+def test_the_index_from_cached_grids_is_the_document_built_afresh(tmp_path):
+    """The writer keeps each output's grid text; the index it writes after many outputs,
+    one rewritten at the same time with other fields, is the whole document built anew,
+    and parses as XML."""
+    import xml.etree.ElementTree as ET
+
+    from cisph_par.io.fields import xdmf_text
+
+    w = cio.FieldWriter(COMM, str(tmp_path), 2, ["p", "v"])
+    for k in range(6):
+        w.write(0.25 * k, k, particles(30 + k))
+    w.names = ["x", "p"]                    # the restart's output: same group, fewer fields
+    w.write(1.0, 4, particles(34))
+    text = (tmp_path / "fields.xdmf").read_text()
+    assert text == xdmf_text(w._outputs)
+    assert text.count("<Time ") == 5 and text.count("step_000004/v") == 0
+    times = [float(e.get("Value")) for e in ET.fromstring(text).iter("Time")]
+    assert times == [0.0, 0.25, 0.5, 0.75, 1.0]
+
+
 def test_fields_append_to_damaged_file_keeps_it_aside_and_starts_anew(tmp_path, capsys):
     """A crash during an output must not block the restart: the damaged file is kept."""
     junk = b"not hdf5" * 100

@@ -128,30 +128,59 @@ def _attribute_type(trailing: tuple) -> str:
     return {1: "Scalar", 3: "Vector", 6: "Tensor6", 9: "Tensor"}.get(ncols, "Matrix")
 
 
-def xdmf_text(outputs: Sequence[_Output], h5_name: str = H5_NAME) -> str:
-    """The XDMF 3 document of a temporal collection of Polyvertex grids, one per output."""
-    root = ET.Element("Xdmf", Version="3.0")
-    coll = ET.SubElement(ET.SubElement(root, "Domain"), "Grid", Name="particles",
-                         GridType="Collection", CollectionType="Temporal")
-    for out in sorted(outputs, key=lambda o: o.t):
-        if out.n == 0:  # a grid of zero points breaks readers; the HDF5 group still exists
+def _grid(out: _Output, h5_name: str) -> ET.Element:
+    """The Uniform Polyvertex grid of one output time."""
+    grid = ET.Element("Grid", Name=out.group, GridType="Uniform")
+    ET.SubElement(grid, "Time", Value=repr(out.t))
+    topo = ET.SubElement(grid, "Topology", TopologyType="Polyvertex",
+                         NumberOfElements=str(out.n), NodesPerElement="1")
+    _data_item(topo, f"{h5_name}:/polyvertex_{out.n}", "<i8", (out.n, 1))
+    for name, dtype, trailing in out.fields:
+        ref = f"{h5_name}:/{out.group}/{name}"
+        if name == "x":
+            _data_item(ET.SubElement(grid, "Geometry", GeometryType="XYZ"), ref, dtype,
+                       (out.n, 3))
             continue
-        grid = ET.SubElement(coll, "Grid", Name=out.group, GridType="Uniform")
-        ET.SubElement(grid, "Time", Value=repr(out.t))
-        topo = ET.SubElement(grid, "Topology", TopologyType="Polyvertex",
-                             NumberOfElements=str(out.n), NodesPerElement="1")
-        _data_item(topo, f"{h5_name}:/polyvertex_{out.n}", "<i8", (out.n, 1))
-        for name, dtype, trailing in out.fields:
-            ref = f"{h5_name}:/{out.group}/{name}"
-            if name == "x":
-                _data_item(ET.SubElement(grid, "Geometry", GeometryType="XYZ"), ref, dtype,
-                           (out.n, 3))
-                continue
-            att = ET.SubElement(grid, "Attribute", Name=name, Center="Node",
-                                AttributeType=_attribute_type(trailing))
-            _data_item(att, ref, dtype, (out.n,) + tuple(trailing))
-    ET.indent(root)
-    return '<?xml version="1.0" ?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+        att = ET.SubElement(grid, "Attribute", Name=name, Center="Node",
+                            AttributeType=_attribute_type(trailing))
+        _data_item(att, ref, dtype, (out.n,) + tuple(trailing))
+    return grid
+
+
+# The grid's depth in the document (Xdmf > Domain > Grid collection > Grid): its indentation.
+_GRID_LEVEL = 3
+
+
+def grid_text(out: _Output, h5_name: str = H5_NAME) -> str:
+    """One output's grid as it stands in :func:`xdmf_text`'s document, its own lines indented
+    to its depth there (a leading newline and indent included, no trailing one)."""
+    grid = _grid(out, h5_name)
+    ET.indent(grid, level=_GRID_LEVEL)
+    return "\n" + "  " * _GRID_LEVEL + ET.tostring(grid, encoding="unicode").rstrip()
+
+
+def xdmf_text(outputs: Sequence[_Output], h5_name: str = H5_NAME,
+              grids: dict | None = None) -> str:
+    """The XDMF 3 document of a temporal collection of Polyvertex grids, one per output.
+
+    ``grids``: a cache of :func:`grid_text` by output group, kept by the caller. Why: the
+    writer rewrites the whole index after every output, and serializing every grid again each
+    time grew as the square of the outputs (3 s of a 14 s run at 141 outputs).
+    """
+    shown = [o for o in sorted(outputs, key=lambda o: o.t)
+             if o.n > 0]  # a grid of zero points breaks readers; the HDF5 group still exists
+    cache = {} if grids is None else grids
+    body = []
+    for out in shown:
+        key = (out.group, out.t, out.n, repr(out.fields), h5_name)
+        if key not in cache:
+            cache[key] = grid_text(out, h5_name)
+        body.append(cache[key])
+    head = ('<?xml version="1.0" ?>\n<Xdmf Version="3.0">\n  <Domain>\n'
+            '    <Grid Name="particles" GridType="Collection" CollectionType="Temporal"')
+    if not body:
+        return head + " />\n  </Domain>\n</Xdmf>\n"
+    return head + ">" + "".join(body) + "\n    </Grid>\n  </Domain>\n</Xdmf>\n"
 
 
 def _set_aside(path: str) -> str:
@@ -188,6 +217,7 @@ class FieldWriter:
         self.h5_path = os.path.join(out_dir, H5_NAME)
         self.xdmf_path = os.path.join(out_dir, XDMF_NAME)
         self._outputs: list[_Output] = []
+        self._grids: dict = {}       # each output's XDMF grid text, by group (xdmf_text)
         resume = self._prepare(out_dir, append)
         if resume:
             with collective_file(comm, self.h5_path, "a", "continue the fields file",
@@ -298,7 +328,7 @@ class FieldWriter:
             if self.comm.rank == 0:
                 tmp = self.xdmf_path + ".tmp"
                 with open(tmp, "w") as fh:
-                    fh.write(xdmf_text(self._outputs))
+                    fh.write(xdmf_text(self._outputs, grids=self._grids))
                 os.replace(tmp, self.xdmf_path)
 
     @property
