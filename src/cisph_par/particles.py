@@ -70,6 +70,8 @@ class Particles:
                 .astype(np.float64) for k in names]
         if not cols:
             return np.zeros((len(idx), 0))
+        if len(cols) == 1:      # a new array already (fancy indexing), and contiguous
+            return np.ascontiguousarray(cols[0])
         return np.ascontiguousarray(np.hstack(cols))
 
     def unpack(self, names: Iterable[str], buf: np.ndarray) -> dict:

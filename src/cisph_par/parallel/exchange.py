@@ -66,6 +66,7 @@ class Halo:
         self.n_owned = n_owned
         self.n_ghost = n_ghost
         self.recv_counts = None           # rows from each rank (known once built)
+        self._plans: dict = {}            # column count -> MPI counts and displacements
 
     def update(self, parts: Particles, names) -> None:
         """Refresh the named fields of the ghosts from their owners (same order as built)."""
@@ -74,9 +75,39 @@ class Halo:
         if "x" in names:
             c = sum(parts.dim if parts.kinds[k][1] else 1 for k in names[: names.index("x")])
             buf[:, c:c + parts.dim] += self.send_shift
-        recv, _ = _alltoallv(self.comm, buf, self.send_counts, self.recv_counts)
-        for k, arr in parts.unpack(names, recv).items():
-            parts.f[k][self.n_owned:] = arr
+        recv = self._exchange(buf)
+        c = 0
+        for k in names:            # straight into the ghost rows: no typed copy in between
+            dtype, vec = parts.kinds[k]
+            col = recv[:, c:c + parts.dim] if vec else recv[:, c]
+            c += parts.dim if vec else 1
+            parts.f[k][self.n_owned:] = np.rint(col) if np.issubdtype(dtype, np.integer) \
+                else col
+
+    def _exchange(self, buf: np.ndarray) -> np.ndarray:
+        """The ghosts' rows of ``buf`` (this rank's send rows) from their owners.
+
+        A refresh comes 5-10 times a step and a gas sub-step, so its fixed cost counts at a
+        few hundred particles a rank: the counts and displacements are kept per column count,
+        and one rank (its ghosts are its own periodic images, in the order sent) copies nothing.
+        """
+        if self.comm.size == 1:
+            return buf
+        if self.recv_counts is None:
+            recv, self.recv_counts = _alltoallv(self.comm, buf, self.send_counts)
+            return recv
+        from mpi4py import MPI
+        ncols = buf.shape[1]
+        plan = self._plans.get(ncols)
+        if plan is None:
+            sc, rc = self.send_counts * ncols, self.recv_counts * ncols
+            plan = (sc, np.concatenate([[0], np.cumsum(sc)[:-1]]),
+                    rc, np.concatenate([[0], np.cumsum(rc)[:-1]]), int(self.recv_counts.sum()))
+            self._plans[ncols] = plan
+        sc, sd, rc, rd, n_recv = plan
+        recv = np.empty((n_recv, ncols))
+        self.comm.Alltoallv([buf, (sc, sd), MPI.DOUBLE], [recv, (rc, rd), MPI.DOUBLE])
+        return recv
 
 
 def _box_distance(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
