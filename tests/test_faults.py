@@ -39,8 +39,10 @@ from cisph_par.particles import Particles
 ROOT = Path(__file__).resolve().parent.parent
 SCENE = "config/planar_rp_1000.toml"
 T_END = 0.6
+# single-rate (the scene sub-steps the gas): the planted faults count liquid steps
 COMMON = ["--set", "scene.dx=0.2", "--set", "time.output_interval=0.05",
-          "--set", "output.checkpoint_interval=0.2", "--set", "solver.rtol=1e-12", "--quiet"]
+          "--set", "output.checkpoint_interval=0.2", "--set", "solver.rtol=1e-12",
+          "--set", "time.substeps=1", "--quiet"]
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
            OMPI_MCA_mpi_yield_when_idle="1", PYTHONPATH=str(ROOT / "src"))
 MPIRUN = ["mpirun", "-q", "--oversubscribe", "-n", "2"]  # -q: no OpenMPI banner on exit != 0

@@ -79,10 +79,13 @@ def test_sub_steps_move_the_liquid_at_its_new_velocity_and_step_the_gas():
     assert not np.allclose(x[gas] - start[gas], info.dt * v[gas], rtol=1e-6, atol=0)
 
 
-def test_the_default_is_single_rate():
-    """Multi-rate stepping is an option: it moves some validated scenes by more than 10%
-    (docs/validation.md, section 13.9)."""
-    assert config.load(PLANAR).time.substeps == 1
+def test_the_default_is_single_rate_but_the_planar_scenes_sub_step():
+    """Multi-rate stepping is a scene's choice: it moves some validated scenes by more than
+    10% (the circular bubble at dx 0.05, the collapse; docs/validation.md, section 13.9) and
+    lowers both errors on the paper's planar bubble, whose scenes ship with it."""
+    assert config.load(ROOT / "config" / "circular_rp_1000.toml").time.substeps == 1
+    for name in ("planar_rp_1000", "planar_rp_100", "planar_rp_10", "planar_rp_walls_1000"):
+        assert config.load(ROOT / "config" / f"{name}.toml").time.substeps == 64, name
 
 
 def test_one_substep_is_the_single_rate_step():

@@ -18,7 +18,8 @@ agree with the test's own: that checks the reported numbers as well.
 
 The runs go through the CLI (``python -m cisph_par run``, one rank each) as subprocesses,
 started together when the module's first test asks for one, so on 2 cores they overlap (the
-1000:1 run is ~105 s on one rank, the gas's sound speed setting its step; the rest ~75 s).
+single-rate 1000:1 run over half a period is ~55 s on one rank, the gas's sound speed setting
+its step; the planar scenes as shipped sub-step the gas, ~12 s for the whole period).
 """
 import json
 import math
@@ -52,12 +53,12 @@ RUNS = {
     # (~4.5 min), over the budget of `make test`
     "ringdown_10": ("config/planar_ringdown_10.toml",
                     ("time.t_end=180", "reference.window=[0.0, 180.0]")),
-    # multi-rate stepping (time.substeps): the gas sub-steps within the liquid's step; the
-    # planar bubble's compression (half its period), about 18 s, and the circular bubble's
-    # first period, about 20 s, on one rank (single-rate: 55 s and 65 s)
-    "planar_1000_multirate": ("config/planar_rp_1000.toml",
-                              ("time.substeps=64", "time.t_end=35",
-                               "reference.window=[0.0, 35.0]")),
+    # the planar scenes sub-step the gas within the liquid's step (time.substeps = 64, as
+    # shipped); single-rate, the planar bubble's compression (half its period), about 55 s on
+    # one rank; multi-rate, the circular bubble's first period, about 20 s (single-rate 65 s)
+    "planar_1000_single_rate": ("config/planar_rp_1000.toml",
+                                ("time.substeps=1", "time.t_end=35",
+                                 "reference.window=[0.0, 35.0]")),
     "circular_1000_multirate": ("config/circular_rp_1000.toml",
                                 ("scene.dx=0.1", "time.t_end=30", "time.substeps=64")),
 }
@@ -265,6 +266,10 @@ def check_drift(run: Path, bound: float) -> None:
 
 # ------------------------------------------------------------------------------- tests
 def test_planar_1000_follows_planar_rp(run_planar_1000):
+    """The paper's planar bubble as shipped, the gas sub-stepped within the liquid's step:
+    against planar RP over the whole forcing period, with a fifth of the gas's steps as PPE
+    solves or fewer."""
+    check_multirate(run_planar_1000)
     check_against_theory(run_planar_1000, TOL_PLANAR, 70.0)
     check_ambient(run_planar_1000)
     check_drift(run_planar_1000, TOL_DRIFT["planar"])
@@ -277,12 +282,13 @@ def check_multirate(run: Path) -> None:
     assert s["gas_substeps"] >= 4 * s["steps"] > 0
 
 
-def test_planar_1000_with_gas_substeps_follows_planar_rp(run_planar_1000_multirate):
-    """Multi-rate stepping on the paper's planar bubble over its compression: the same theory
-    and band as the single-rate run, with a fifth of its PPE solves or fewer."""
-    check_multirate(run_planar_1000_multirate)
-    check_against_theory(run_planar_1000_multirate, TOL_PLANAR, 35.0)
-    check_drift(run_planar_1000_multirate, TOL_DRIFT["planar"])
+def test_planar_1000_single_rate_follows_planar_rp(run_planar_1000_single_rate):
+    """Single-rate stepping (a PPE solve at every acoustic step) on the paper's planar bubble
+    over its compression: the same theory and band."""
+    s = json.loads((run_planar_1000_single_rate / "summary.json").read_text())
+    assert s["gas_substeps"] == 0 and s["steps"] > 0
+    check_against_theory(run_planar_1000_single_rate, TOL_PLANAR, 35.0)
+    check_drift(run_planar_1000_single_rate, TOL_DRIFT["planar"])
 
 
 def test_circular_1000_with_gas_substeps_follows_circular_rp(run_circular_1000_multirate):
