@@ -9,7 +9,10 @@
 Scene: ``config/planar_rp_1000.toml`` at ``dx = 0.05``, widened in x (periodic) to about the
 requested particle count: ``domain.upper``, both regions' and the wall's box ``upper`` x are set
 to ``W``, a whole number of lattice columns pairs, ``W`` from the particles per unit width of a
-``W = 1`` build.
+``W = 1`` build, single-rate (``time.substeps = 1``: each timed step one PPE solve) unless
+``--substeps K`` lets the gas sub-step (then a timed step is one liquid step with its PPE solve
+and its gas sub-steps, and the table adds the gas's particle-steps per second, the PPE counted
+once per liquid step).
 
 Per size: ``--warmup`` steps, then ``--steps`` timed steps. ``Simulation.timing()`` is read
 after every step, so each step gives per-rank seconds in neighbours / PPE assembly / PPE solve /
@@ -54,7 +57,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.normpath(os.path.join(HERE, ".."))
 sys.path.insert(0, os.path.join(ROOT, "src"))
 
-PARTS = ("neighbours", "ppe_assembly", "ppe_solve", "rest", "total")
+PARTS = ("neighbours", "ppe_assembly", "ppe_solve", "gas_substeps", "rest", "total")
 SOLVERS: Dict[str, List[str]] = {          # name -> PETSc args (prefix ppe_)
     "bcgs+gamg (default)": [],
     "gmres+hypre": ["-ppe_ksp_type", "gmres", "-ppe_pc_type", "hypre"],
@@ -98,7 +101,7 @@ def bench_size(scene: str, dx: float, target: int, args, petsc_args: List[str], 
     from cisph_par import config
     from cisph_par.integrator import Simulation
     width = width_for(scene, dx, target)
-    cfg = config.load(scene, scene_overrides(dx, width))
+    cfg = config.load(scene, scene_overrides(dx, width) + [f"time.substeps={args.substeps}"])
     t0 = time.perf_counter()
     sim = Simulation(cfg, comm, petsc_args)
     t_setup = comm.allreduce(time.perf_counter() - t0, MPI.MAX)
@@ -107,7 +110,7 @@ def bench_size(scene: str, dx: float, target: int, args, petsc_args: List[str], 
     for _ in range(args.warmup):
         sim.step()
     prev = sim.timing()
-    per_step, its, dts = [], [], []
+    per_step, its, dts, ks = [], [], [], []
     pattern0 = sim.pattern
     cpu0, wall0 = time.process_time(), time.perf_counter()
     for _ in range(args.steps):
@@ -117,6 +120,7 @@ def bench_size(scene: str, dx: float, target: int, args, petsc_args: List[str], 
         prev = now
         its.append(info.ksp_its)
         dts.append(info.dt)
+        ks.append(info.substeps)
     cpu_frac = comm.allreduce((time.process_time() - cpu0) / (time.perf_counter() - wall0),
                               MPI.MIN)
     rebuilds = sim.pattern - pattern0
@@ -144,6 +148,8 @@ def bench_size(scene: str, dx: float, target: int, args, petsc_args: List[str], 
             "n_owned": n_owned, "setup_s": t_setup, "steps": args.steps,
             "t_step": t_step, "t_step_mean": float(np.mean(slowest)),
             "rate": n_total / (comm.size * t_step), "shares": shares, "cpu_frac": cpu_frac,
+            "gas_steps": float(np.mean(ks)),
+            "gas_rate": n_total * float(np.mean(ks)) / (comm.size * t_step),
             "part_ms": {k: float(1e3 * np.median(steps[:, :, i].max(axis=0)))
                         for i, k in enumerate(PARTS)},
             "ksp_its": float(np.mean(its)), "ksp_its_max": int(max(its)), "dt": dt,
@@ -207,7 +213,8 @@ def launch(args, ranks: int, sizes: List[int], petsc_args: List[str]) -> List[di
            sys.executable, os.path.abspath(__file__), "--worker-json", path,
            "--sizes", ",".join(str(s) for s in sizes), "--steps", str(args.steps),
            "--warmup", str(args.warmup), "--writes", str(args.writes),
-           "--scene", args.scene, "--dx", repr(args.dx)] + petsc_args)
+           "--scene", args.scene, "--dx", repr(args.dx),
+           "--substeps", str(args.substeps)] + petsc_args)
     env = dict(os.environ)
     if hasattr(os, "geteuid") and os.geteuid() == 0:
         env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
@@ -265,9 +272,16 @@ def report(res: dict) -> str:
                      f"{1e3 * r['t_step']:.1f}", pct(s["neighbours"]), pct(s["ppe_assembly"]),
                      pct(s["ppe_solve"]), pct(s["rest"]), f"{r['ksp_its']:.1f}", pct(eff),
                      f"{r['cpu_frac']:.2f}"])
+        if r.get("gas_steps", 1) > 1:
+            rows[-1] += [pct(s.get("gas_substeps")), f"{r['gas_steps']:.1f}",
+                         f"{r['gas_rate']:,.0f}"]
+    multi = any(r.get("gas_steps", 1) > 1 for r in main)
     lines.append(md_table(["particles", "ranks", "particle-steps/s/rank", "step [ms]",
                            "neighbours", "PPE assembly", "PPE solve", "rest",
-                           "KSP its/solve", "parallel eff.", "CPU/wall"], rows))
+                           "KSP its/solve", "parallel eff.", "CPU/wall"]
+                          + (["gas sub-steps", "gas steps/step", "particle gas-steps/s/rank"]
+                             if multi else []),
+                          rows))
     lines.append("\nCPU/wall: process CPU time over wall time in the timed steps, lowest rank; "
                  "well below 1 means the rank was waiting for a CPU (shared machine).")
     for r in res["main"]:
@@ -381,6 +395,8 @@ def parse(argv):
     ap.add_argument("--writes", type=int, default=3, help="FieldWriter.write calls (0: skip)")
     ap.add_argument("--scene", default=os.path.join(ROOT, "config", "planar_rp_1000.toml"))
     ap.add_argument("--dx", type=float, default=0.05)
+    ap.add_argument("--substeps", type=int, default=1,
+                    help="time.substeps (1: single-rate, each step one PPE solve)")
     ap.add_argument("--solvers", default=",".join(SOLVERS),
                     help=f"comma list from {list(SOLVERS)}; '' to skip (driver only)")
     ap.add_argument("--solver-size", type=lambda s: int(float(s)), default=40_000)

@@ -180,9 +180,10 @@ def petsc_events(PETSc) -> dict:
 
 # ============================================================================ worker (MPI)
 def scene_overrides(dx: float, width: float = WIDTH) -> List[str]:
-    """The planar bubble at ``dx`` on [0, W) x [-4 dx, 7): a 4-layer wall at any ``dx``."""
+    """The planar bubble at ``dx`` on [0, W) x [-4 dx, 7): a 4-layer wall at any ``dx``;
+    single-rate, so each step is one PPE solve (the scene sub-steps the gas)."""
     w, y0 = repr(width), repr(-4 * dx)
-    return [f"scene.dx={dx!r}", f"domain.lower=[0.0, {y0}]", f"domain.upper=[{w}, 7.0]",
+    return [f"scene.dx={dx!r}", "time.substeps=1", f"domain.lower=[0.0, {y0}]", f"domain.upper=[{w}, 7.0]",
             f"region.0.shape.upper=[{w}, 2.5]", f"region.1.shape.upper=[{w}, 6.0]",
             f"wall.0.shape.lower=[0.0, {y0}]", f"wall.0.shape.upper=[{w}, 0.0]"]
 

@@ -2,9 +2,9 @@
 """Benchmark: one step of a scene on two versions of the code, interleaved, as ratios.
 
     python scripts/step_ab.py --before f39455d [--after WORKTREE] [--rounds 4] \\
-        --row "make run's scene" config/planar_rp_1000.toml 200 \\
-        --row "dx 0.05, multi-rate" config/planar_rp_1000.toml 40 scene.dx=0.05 time.substeps=64 \\
-        --row "4e4 particles" config/planar_rp_1000.toml 8 widen=40000
+        --row "make run's scene" config/planar_rp_1000.toml 40 \\
+        --row "single-rate" config/planar_rp_1000.toml 200 time.substeps=1 \\
+        --row "4e4 particles" config/planar_rp_1000.toml 8 widen=40000 time.substeps=1
 
 Each ``--row NAME SCENE STEPS [KEY=VALUE ...]`` is timed on one rank: a fresh process per
 version and round builds the scene (``KEY=VALUE`` pairs go to ``--set``; ``widen=N`` widens
