@@ -148,6 +148,37 @@ def test_laplacian_rows_csr():
             assert geo[r] == pytest.approx(np.sum(vol[j[mine]] * np.abs(F[mine])))
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_surface_tension_sums(dim):
+    """The CSF normal, the curvature's two matrices and its Shepard average over random pairs
+    (walls drop out of every sum, only valid rows enter the curvature's)."""
+    rng, x, i, j, phase = random_pairs(dim=dim, seed=4)
+    n, P = len(x), len(i)
+    vol, gradw, rij = rng.random(n), rng.normal(size=(P, dim)), x[i] - x[j]
+    c, fluid = (phase == LIQUID).astype(float), phase != WALL
+    keep = fluid[i] & fluid[j] & (c[i] != c[j])
+    ref = np.zeros((n, dim))
+    np.add.at(ref, i[keep], (vol[j] * (c[j] - c[i]))[keep, None] * gradw[keep])
+    assert np.allclose(pl.normal_sum(i, j, c, fluid, vol, gradw, n), ref, rtol=1e-13, atol=0)
+    ok = fluid & (rng.random(n) > 0.3)
+    nhat = rng.normal(size=(n, dim))
+    G, M = pl.curvature_sums(i, j, ok, nhat, vol, gradw, rij, n)
+    both = ok[i] & ok[j]
+    G_ref, M_ref = np.zeros((n, dim, dim)), np.zeros((n, dim, dim))
+    dn = (nhat[j] - nhat[i]) * vol[j][:, None]
+    np.add.at(G_ref, i[both], dn[both, :, None] * gradw[both, None, :])
+    np.add.at(M_ref, i[both], -rij[both, :, None] * (vol[j, None] * gradw)[both, None, :])
+    assert np.allclose(G, G_ref, rtol=1e-13, atol=1e-15)
+    for k, m in zip(*np.triu_indices(dim)):     # M from its upper triangle, mirrored
+        assert np.allclose(M[:, k, m], M_ref[:, k, m], rtol=1e-13, atol=1e-15)
+        assert np.array_equal(M[:, m, k], M[:, k, m])
+    wk, w, kappa = rng.random(n), rng.random(P), rng.normal(size=n)
+    num, den = pl.smooth_sums(i, j, fluid, wk, w, kappa, n)
+    f = fluid[i] & fluid[j]
+    assert np.allclose(num, np.bincount(i, weights=f * wk[j] * w * kappa[j], minlength=n))
+    assert np.allclose(den, np.bincount(i, weights=f * wk[j] * w, minlength=n))
+
+
 def test_a_steps_pair_arrays_are_freed_without_the_cyclic_collector():
     """Each step's geometry (and its per-phase subsets) is freed by reference counting alone:
     a cycle between them once held every step's pair arrays until Python's cyclic collector

@@ -421,3 +421,61 @@ def divergence(sel, i, j, phj, liquid, vol, gradw, u, n):
         out[a] -= vol[b] * s
     return out
 
+
+
+@njit(cache=True)
+def normal_sum(i, j, c, fluid, vol, gradw, n):
+    """``n_a = sum_b V_b (c_b - c_a) grad_a W_ab`` over the pairs of two ``fluid`` rows of
+    different colour ``c`` (the CSF normal before its division by the lattice moment)."""
+    out = np.zeros((n, gradw.shape[1]))
+    for p in range(len(i)):
+        a, b = i[p], j[p]
+        if fluid[a] and fluid[b] and c[a] != c[b]:
+            coef = vol[b] * (c[b] - c[a])
+            for k in range(gradw.shape[1]):
+                out[a, k] += coef * gradw[p, k]
+    return out
+
+
+@njit(cache=True)
+def curvature_sums(i, j, ok, nhat, vol, gradw, rij, n):
+    """Over the pairs of two ``ok`` rows (a valid normal, no wall):
+    ``G_a = sum_b V_b (nhat_b - nhat_a) (x) grad_a W_ab`` and the Bonet–Lok
+    ``M_a = -sum_b V_b r_ab (x) grad_a W_ab`` (symmetric, from its upper triangle), (n, d, d)."""
+    d = gradw.shape[1]
+    G = np.zeros((n, d, d))
+    M = np.zeros((n, d, d))
+    dn = np.empty(d)
+    for p in range(len(i)):
+        a, b = i[p], j[p]
+        if not (ok[a] and ok[b]):
+            continue
+        vb = vol[b]
+        for k in range(d):
+            dn[k] = (nhat[b, k] - nhat[a, k]) * vb
+        for k in range(d):
+            for m in range(d):
+                G[a, k, m] += dn[k] * gradw[p, m]
+            for m in range(k, d):
+                M[a, k, m] += rij[p, k] * (vb * gradw[p, m])
+    for a in range(n):
+        for k in range(d):
+            for m in range(k, d):
+                M[a, k, m] = -M[a, k, m]
+                M[a, m, k] = M[a, k, m]
+    return G, M
+
+
+@njit(cache=True)
+def smooth_sums(i, j, fluid, wk, w, kappa, n):
+    """``num_a = sum_b wk_b W_ab kappa_b`` and ``den_a = sum_b wk_b W_ab`` over the pairs of two
+    ``fluid`` rows (the curvature's weighted Shepard average)."""
+    num = np.zeros(n)
+    den = np.zeros(n)
+    for p in range(len(i)):
+        a, b = i[p], j[p]
+        if fluid[a] and fluid[b]:
+            t = wk[b] * w[p]
+            num[a] += t * kappa[b]
+            den[a] += t
+    return num, den

@@ -51,7 +51,7 @@ import numpy as np
 from .. import LIQUID, WALL
 from . import PairGeom, to_all_rows
 from .model import Model
-from .numerics import correction_matrix, inv_small, scatter_outer, scatter_sum, unit
+from .numerics import inv_small, scatter_sum, unit
 
 EPS_FILTER = 0.01   # Morris (2000): normals with |n| <= eps/h are unreliable; dropped
 
@@ -74,10 +74,8 @@ def interface_normal(g: PairGeom, phase: np.ndarray, vol: np.ndarray,
     with ``n`` from gas to liquid. Zero away from the interface; its integral across a flat
     interface is 1 after the division by the lattice moment ``m``. Walls get 0.
     """
-    c = colour(phase)
-    p = np.flatnonzero((c[g.j] != c[g.i]) & _fluid_pairs(g))     # the only nonzero terms
-    coef = vol[g.j[p]] * (c[g.j[p]] - c[g.i[p]])
-    n = scatter_sum(g.i[p], coef[:, None] * g.gradw[p], g.n_owned)
+    from ..pairloops import normal_sum
+    n = normal_sum(g.i, g.j, colour(phase), phase != WALL, vol, g.gradw, g.n_owned)
     n /= np.reshape(np.asarray(moment, float), (-1, 1)) if np.ndim(moment) else float(moment)
     n[phase[:g.n_owned] == WALL] = 0.0
     return n
@@ -98,24 +96,50 @@ def curvature(g: PairGeom, normal: np.ndarray, vol: np.ndarray, h: float,
     """
     n_own, dim = g.n_owned, g.rij.shape[1]
     nhat, valid = unit(normal, eps / h)       # Morris' filter: |n| > eps / h
+    kappa = np.zeros(n_own)
+    if method == "matrix":
+        return _matrix_curvature(g, nhat, valid & (phase_of(g, valid) != WALL), vol)
     # only the pairs of two valid rows enter: the interface band's, a small part of all pairs
     # in 3D (the others would add zeros)
     p = np.flatnonzero(valid[g.j] & valid[g.i] & _fluid_pairs(g))
     i, vj, gradw = g.i[p], vol[g.j[p]], g.gradw[p]
     dn = (nhat[g.j[p]] - nhat[i]) * vj[:, None]
-    kappa = np.zeros(n_own)
     if method == "reproducing":
         num = scatter_sum(i, np.einsum("pk,pk->p", dn, gradw), n_own)
         den = scatter_sum(i, vj * g.r[p] * np.sqrt(np.einsum("pk,pk->p", gradw, gradw)), n_own)
         ok = valid[:n_own] & (den > 0)
         kappa[ok] = dim * num[ok] / den[ok]
         return kappa
-    if method != "matrix":
-        raise ValueError(f"curvature: unknown method '{method}'")
-    G = scatter_outer(i, dn, gradw, n_own)
-    M = correction_matrix(i, g.rij[p], vj[:, None] * gradw, n_own)
-    eig = np.linalg.eigvalsh(M)[:, 0] if n_own else np.zeros(0)
-    good = valid[:n_own] & (eig > 0.05 * np.maximum(np.trace(M, axis1=1, axis2=2) / dim, 1e-300))
+    raise ValueError(f"curvature: unknown method '{method}'")
+
+
+def phase_of(g: PairGeom, rows: np.ndarray) -> np.ndarray:
+    """The phase of each of the rows (owned + ghost; ``rows``: an array over them) from the
+    pairs' own phases, rows in no pair as WALL (they enter no sum); kept with the pair list's
+    masks, since it changes only with the list."""
+    key = ("row phase", len(rows))
+    if key not in g._masks:
+        ph = np.full(len(rows), WALL, dtype=np.int8)
+        ph[g.j] = g.phj
+        ph[g.i] = g.phi
+        g._masks[key] = ph
+    return g._masks[key]
+
+
+def _matrix_curvature(g: PairGeom, nhat: np.ndarray, ok: np.ndarray,
+                      vol: np.ndarray) -> np.ndarray:
+    """``tr(G_a M_a^{-1})`` over the pairs of two ``ok`` rows (:func:`curvature`), one compiled
+    pass over the pairs; the matrices of the ``ok`` owned rows only are inverted."""
+    from ..pairloops import curvature_sums
+    n_own, dim = g.n_owned, g.rij.shape[1]
+    G, M = curvature_sums(g.i, g.j, ok, nhat, vol, g.gradw, g.rij, n_own)
+    kappa = np.zeros(n_own)
+    valid = ok[:n_own]
+    rows = np.flatnonzero(valid)
+    eig = np.zeros(n_own)
+    if len(rows):
+        eig[rows] = np.linalg.eigvalsh(M[rows])[:, 0]
+    good = valid & (eig > 0.05 * np.maximum(np.trace(M, axis1=1, axis2=2) / dim, 1e-300))
     Minv = np.zeros_like(M)
     Minv[good] = inv_small(M[good])
     # near-singular M (a valid row with few, e.g. collinear, valid neighbours): no matrix
@@ -149,9 +173,8 @@ def smooth_curvature(g: PairGeom, kappa: np.ndarray, normal: np.ndarray, vol: np
     mag = np.sqrt(np.einsum("ak,ak->a", normal, normal))
     valid = mag > eps / h
     wk = vol * mag * valid
-    pair = wk[g.j] * g.w * _fluid_pairs(g)
-    num = g.sum(pair * kappa[g.j])
-    den = g.sum(pair)
+    from ..pairloops import smooth_sums
+    num, den = smooth_sums(g.i, g.j, phase_of(g, wk) != WALL, wk, g.w, kappa, n_own)
     if w0 is not None:
         num += w0 * wk[:n_own] * kappa[:n_own]
         den += w0 * wk[:n_own]
