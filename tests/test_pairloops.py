@@ -173,7 +173,7 @@ def test_the_surface_tension_sums(dim):
         assert np.allclose(M[:, k, m], M_ref[:, k, m], rtol=1e-13, atol=1e-15)
         assert np.array_equal(M[:, m, k], M[:, k, m])
     wk, w, kappa = rng.random(n), rng.random(P), rng.normal(size=n)
-    num, den = pl.smooth_sums(i, j, fluid, wk, w, kappa, n)
+    num, den = pl.shepard_sums(i, j, fluid, wk, w, kappa, n)
     f = fluid[i] & fluid[j]
     assert np.allclose(num, np.bincount(i, weights=f * wk[j] * w * kappa[j], minlength=n))
     assert np.allclose(den, np.bincount(i, weights=f * wk[j] * w, minlength=n))

@@ -467,15 +467,15 @@ def curvature_sums(i, j, ok, nhat, vol, gradw, rij, n):
 
 
 @njit(cache=True)
-def smooth_sums(i, j, fluid, wk, w, kappa, n):
-    """``num_a = sum_b wk_b W_ab kappa_b`` and ``den_a = sum_b wk_b W_ab`` over the pairs of two
-    ``fluid`` rows (the curvature's weighted Shepard average)."""
+def shepard_sums(i, j, use, wk, w, v, n):
+    """``num_a = sum_b wk_b W_ab v_b`` and ``den_a = sum_b wk_b W_ab`` over the pairs of two
+    ``use`` rows: a weighted Shepard average's two sums."""
     num = np.zeros(n)
     den = np.zeros(n)
     for p in range(len(i)):
         a, b = i[p], j[p]
-        if fluid[a] and fluid[b]:
+        if use[a] and use[b]:
             t = wk[b] * w[p]
-            num[a] += t * kappa[b]
+            num[a] += t * v[b]
             den[a] += t
     return num, den

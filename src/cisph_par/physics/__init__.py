@@ -46,6 +46,19 @@ class PairGeom:
             self._masks[key] = mask
         return self._masks[key]
 
+    def row_phase(self, n_rows: int) -> np.ndarray:
+        """The phase of each of ``n_rows`` rows (owned + ghost) from the pairs' own phases,
+        rows in no pair as WALL (they enter no sum); kept with the masks, as it changes only
+        with the pair list."""
+        from .. import WALL
+        key = ("row phase", n_rows)
+        if key not in self._masks:
+            ph = np.full(n_rows, WALL, dtype=np.int8)
+            ph[self.j] = self.phj
+            ph[self.i] = self.phi
+            self._masks[key] = ph
+        return self._masks[key]
+
     def sum(self, values: np.ndarray) -> np.ndarray:
         """Scatter-add per-pair values (n_pairs,) or (n_pairs, k) onto the owned rows."""
         from .numerics import scatter_sum

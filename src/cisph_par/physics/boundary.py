@@ -39,7 +39,7 @@ import numpy as np
 from .. import GAS, LIQUID
 from . import PairGeom
 from ..pairloops import (carried_shepard, deep_gas_average, ghost_theta, liquid_support,
-                         outermost_above, phase_share)
+                         outermost_above, phase_share, shepard_sums)
 from .numerics import scatter_reduce, scatter_sum, unit as _unit
 
 
@@ -275,13 +275,11 @@ def interface_distance(g: PairGeom, vol: np.ndarray, w0: float, tables: Boundary
     the kernel sum (walls count with the gas) through the lattice profile ``C(d)``; ``d_max``
     where the other phase is out of reach."""
     n = g.n_owned
-    vw = vol[g.j] * g.w
     self_w = vol[:n] * w0
-    liq_j = g.pairs(None, LIQUID)
-    liq_i = np.zeros(n, bool)
-    liq_i[g.i[g.pairs(LIQUID)]] = True
-    liq_share = (g.sum(np.where(liq_j, vw, 0.0)) + np.where(liq_i, self_w, 0.0)) \
-        / (g.sum(vw) + self_w)
+    # a liquid row in no pair reads 1 either way: the row phases of the pairs will do
+    liq_i = g.row_phase(len(vol))[:n] == LIQUID
+    liq, total = phase_share(g.subset(None).idx, g.i, g.j, g.phj, LIQUID, vol, g.w, n)
+    liq_share = (liq + np.where(liq_i, self_w, 0.0)) / (total + self_w)
     own = np.where(liq_i, liq_share, 1.0 - liq_share)
     return np.maximum(tables.distance(own), floor * dx)
 
@@ -307,7 +305,7 @@ def interface_average(g: PairGeom, values: np.ndarray, near: np.ndarray, w0: flo
     particle is in reach. The jump model uses it to give every particle the curvature of the
     rows right at the interface (the next rows' estimates are filtered and carried further)."""
     n = g.n_owned
-    wn = g.w * near[g.j]
-    num = g.sum(wn * values[g.j]) + w0 * near[:n] * values[:n]
-    den = g.sum(wn) + w0 * near[:n]
+    num, den = shepard_sums(g.i, g.j, np.ones(len(near), bool), near, g.w, values, n)
+    num += w0 * near[:n] * values[:n]
+    den += w0 * near[:n]
     return np.where(den > 0, num / np.maximum(den, 1e-300), 0.0)

@@ -98,7 +98,7 @@ def curvature(g: PairGeom, normal: np.ndarray, vol: np.ndarray, h: float,
     nhat, valid = unit(normal, eps / h)       # Morris' filter: |n| > eps / h
     kappa = np.zeros(n_own)
     if method == "matrix":
-        return _matrix_curvature(g, nhat, valid & (phase_of(g, valid) != WALL), vol)
+        return _matrix_curvature(g, nhat, valid & (g.row_phase(len(valid)) != WALL), vol)
     # only the pairs of two valid rows enter: the interface band's, a small part of all pairs
     # in 3D (the others would add zeros)
     p = np.flatnonzero(valid[g.j] & valid[g.i] & _fluid_pairs(g))
@@ -111,19 +111,6 @@ def curvature(g: PairGeom, normal: np.ndarray, vol: np.ndarray, h: float,
         kappa[ok] = dim * num[ok] / den[ok]
         return kappa
     raise ValueError(f"curvature: unknown method '{method}'")
-
-
-def phase_of(g: PairGeom, rows: np.ndarray) -> np.ndarray:
-    """The phase of each of the rows (owned + ghost; ``rows``: an array over them) from the
-    pairs' own phases, rows in no pair as WALL (they enter no sum); kept with the pair list's
-    masks, since it changes only with the list."""
-    key = ("row phase", len(rows))
-    if key not in g._masks:
-        ph = np.full(len(rows), WALL, dtype=np.int8)
-        ph[g.j] = g.phj
-        ph[g.i] = g.phi
-        g._masks[key] = ph
-    return g._masks[key]
 
 
 def _matrix_curvature(g: PairGeom, nhat: np.ndarray, ok: np.ndarray,
@@ -173,8 +160,8 @@ def smooth_curvature(g: PairGeom, kappa: np.ndarray, normal: np.ndarray, vol: np
     mag = np.sqrt(np.einsum("ak,ak->a", normal, normal))
     valid = mag > eps / h
     wk = vol * mag * valid
-    from ..pairloops import smooth_sums
-    num, den = smooth_sums(g.i, g.j, phase_of(g, wk) != WALL, wk, g.w, kappa, n_own)
+    from ..pairloops import shepard_sums
+    num, den = shepard_sums(g.i, g.j, g.row_phase(len(wk)) != WALL, wk, g.w, kappa, n_own)
     if w0 is not None:
         num += w0 * wk[:n_own] * kappa[:n_own]
         den += w0 * wk[:n_own]
