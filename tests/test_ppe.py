@@ -106,6 +106,21 @@ def test_repeated_entries_are_summed():
     assert rel_err(x, spl.spsolve(a.tocsc(), b)) < 1e-9
 
 
+def test_a_decreasing_indptr_is_refused_and_the_callers_csr_is_left_as_given():
+    a = poisson(8, 2, 0.5)
+    b = rhs_for(a.shape[0])
+    ip, c, v = shuffled(a, seed=5)
+    c0, v0 = c.copy(), v.copy()
+    with PPESolver(COMM, cfg(), []) as s:
+        x, _ = s.solve(0, a.shape[0], ip, c, v, b, None, 0, 0)
+        assert np.array_equal(c, c0) and np.array_equal(v, v0)     # sorted on a copy
+        bad = ip.copy()
+        bad[2], bad[3] = bad[3], bad[2]
+        with pytest.raises(ValueError, match="without decreasing"):
+            s.solve(0, a.shape[0], bad, c, v, b, None, 1, 1)
+    assert rel_err(x, spl.spsolve(a.tocsc(), b)) < 1e-9
+
+
 def test_pattern_reuse_equals_rebuild():
     a = poisson(20, 2, 0.3)
     n = a.shape[0]
