@@ -179,21 +179,6 @@ def test_the_surface_tension_sums(dim):
     assert np.allclose(den, np.bincount(i, weights=f * wk[j] * w, minlength=n))
 
 
-def test_sorted_csr_orders_each_row_and_keeps_its_entries():
-    rng = np.random.default_rng(7)
-    counts = rng.integers(0, 12, size=30)
-    indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    cols = rng.integers(0, 8, size=indptr[-1]).astype(np.int64)   # repeats included
-    vals = rng.normal(size=indptr[-1])
-    c2, v2 = pl.sorted_csr(indptr, cols, vals)
-    for r in range(30):
-        s, e = indptr[r], indptr[r + 1]
-        assert np.all(np.diff(c2[s:e]) >= 0)
-        order = np.argsort(cols[s:e], kind="stable")
-        assert np.array_equal(c2[s:e], cols[s:e][order])
-        assert np.array_equal(v2[s:e], vals[s:e][order])
-
-
 def test_a_steps_pair_arrays_are_freed_without_the_cyclic_collector():
     """Each step's geometry (and its per-phase subsets) is freed by reference counting alone:
     a cycle between them once held every step's pair arrays until Python's cyclic collector

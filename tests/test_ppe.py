@@ -121,6 +121,27 @@ def test_a_decreasing_indptr_is_refused_and_the_callers_csr_is_left_as_given():
     assert rel_err(x, spl.spsolve(a.tocsc(), b)) < 1e-9
 
 
+def test_long_rows_go_in_column_order_and_their_updates_keep_the_matrix():
+    """Rows longer than SORTED_ROWS_FROM (3D's) are handed to PETSc in column order, the
+    order kept for the value updates: a shuffled wide-band matrix solves as scipy does, and
+    new values on the same pattern update the matrix instead of rebuilding it."""
+    from cisph_par.ppe import SORTED_ROWS_FROM
+
+    n, band = 200, SORTED_ROWS_FROM // 2 + 5
+    offsets = range(-band, band + 1)
+    a = sp.diags([np.full(n - abs(k), -1.0 if k else 2.0 * band + 1.5) for k in offsets],
+                 list(offsets), format="csr")
+    assert a.nnz > SORTED_ROWS_FROM * n
+    b = rhs_for(n)
+    ip, c, v = shuffled(a, seed=2)
+    with PPESolver(COMM, cfg(), []) as s:
+        x1, _ = s.solve(0, n, ip, c, v, b, None, 7, 0)
+        x2, _ = s.solve(0, n, ip, c, 2.0 * v, b, None, 7, 1)
+        assert (s.n_builds, s.n_value_updates) == (1, 1)
+    ref = spl.spsolve(a.tocsc(), b)
+    assert rel_err(x1, ref) < 1e-9 and rel_err(x2, 0.5 * ref) < 1e-9
+
+
 def test_pattern_reuse_equals_rebuild():
     a = poisson(20, 2, 0.3)
     n = a.shape[0]

@@ -480,17 +480,3 @@ def shepard_sums(i, j, use, wk, w, v, n):
             den[a] += t
     return num, den
 
-
-@njit(cache=True)
-def sorted_csr(indptr, cols, vals):
-    """A copy of a CSR with each row's entries in ascending column order (stable: repeated
-    columns keep their order). ``indptr`` must be non-decreasing from 0 to ``len(cols)``."""
-    c_out = np.empty_like(cols)
-    v_out = np.empty_like(vals)
-    for r in range(len(indptr) - 1):
-        s, e = indptr[r], indptr[r + 1]
-        order = np.argsort(cols[s:e], kind="mergesort")
-        for k in range(e - s):
-            c_out[s + k] = cols[s + order[k]]
-            v_out[s + k] = vals[s + order[k]]
-    return c_out, v_out

@@ -92,6 +92,7 @@ class PPESolver:
         self._x: Optional[Any] = None
         self._b: Optional[Any] = None
         self._pattern: Optional[tuple] = None
+        self._order: Optional[np.ndarray] = None     # long rows: their entries in column order
         self.last_residual = float("nan")
         self.last_iterations = 0
         self.n_builds = 0
@@ -176,7 +177,15 @@ class PPESolver:
         # Rows are set only by their owner: the assembly needs no stash exchange.
         mat.setOption(PETSc.Mat.Option.NO_OFF_PROC_ENTRIES, True)
         self._check_row_start(mat, row_start)
-        self._fill(mat, indptr, cols, vals, fresh=True)
+        # PETSc searches each entry's place in its row: in long rows (3D, ~80 entries) it
+        # inserts them 2-4 times faster in column order, in short ones (2D, ~25) no faster.
+        # The caller's order is the pairs'; the column order is found here, once per
+        # pattern (a sort that costs about a third of a 3D step), and kept for the updates.
+        self._order, given = None, (cols, vals)
+        if cols.size > SORTED_ROWS_FROM * max(n_local, 1):
+            self._order = np.lexsort((cols, np.repeat(np.arange(n_local), np.diff(indptr))))
+            given = (cols[self._order], vals[self._order])
+        self._fill(mat, indptr, *given, fresh=True)
         self.mat = mat
         self._x, self._b = mat.createVecs()
         if not keep_ksp:
@@ -237,14 +246,14 @@ class PPESolver:
             raise ValueError(f"{n_global} PPE rows exceed this PETSc build's "
                              f"{np.dtype(PETSc.IntType).name} indices")
         indptr, cols, vals, rhs = _checked_csr(PETSc, indptr, cols, vals, rhs)
-        # PETSc inserts a row's entries 4 times faster in column order (a 3D PPE: 3.8 ms
-        # against 16.6 for 2.8e5 entries); the caller's order is the pairs'
-        from .pairloops import sorted_csr
-        cols, vals = sorted_csr(indptr, cols, vals)
         keep_mat, keep_ksp = self._layout_flags(pattern_version, row_start, n_global,
                                                 indptr, cols)
         if keep_mat:
-            self._fill(self.mat, indptr, cols, vals)
+            order = self._order
+            if order is None:
+                self._fill(self.mat, indptr, cols, vals)
+            else:
+                self._fill(self.mat, indptr, cols[order], vals[order])
             self.n_value_updates += 1
         else:
             self._build(row_start, n_global, indptr, cols, vals, keep_ksp)
@@ -319,6 +328,10 @@ def _check_max_it(PETSc: Any, ksp: Any) -> None:
         ksp.destroy()
         raise InputError(f"-{PREFIX}ksp_max_it {text}: more than this PETSc's integers hold "
                          f"({top}); PETSc would read it as {read}")
+
+
+# Mean entries per PPE row above which a row's entries go to PETSc in column order (_build)
+SORTED_ROWS_FROM = 40
 
 
 def _checked_csr(PETSc: Any, indptr: np.ndarray, cols: np.ndarray, vals: np.ndarray,
