@@ -138,3 +138,76 @@ def test_potential_flow_dissipates_two_mu_e_e():
     power_lap = -np.sum(m[:, None] * u * lap) / STRESS_LAPLACIAN_SHARE
     assert power_stress == pytest.approx(exact, rel=0.05)
     assert 0.3 < power_lap / exact < 0.7
+
+
+def _gas_layers(form: str) -> Simulation:
+    """Gas below liquid, periodic along x, the gas's viscous form ``form``."""
+    raw = {"scene": {"name": "layers", "dim": 2, "dx": 0.1},
+           "domain": {"lower": [0.0, 0.0], "upper": [1.0, 2.0], "periodic": [True, False]},
+           "region": [{"phase": "gas", "shape": {"type": "box", "lower": [0.0, 0.0],
+                                                   "upper": [1.0, 1.0]}},
+                      {"phase": "liquid", "shape": {"type": "box", "lower": [0.0, 1.0],
+                                                      "upper": [1.0, 2.0]}}],
+           "phase": {"liquid": {"model": "incompressible", "rho": 1000.0, "nu": 0.01},
+                     "gas": {"model": "isothermal", "rho": 100.0, "c": 10.0, "nu": 0.01,
+                             "viscous_form": form}},
+           "ambient": {"p0": 10000.0}, "time": {"t_end": 1.0, "output_interval": 0.5}}
+    return Simulation(config.from_dict(raw), MPI.COMM_SELF, [])
+
+
+@pytest.mark.parametrize("form", ["laplacian", "corrected"])
+def test_the_gas_corrected_form_leaves_no_force_on_a_linear_field(form):
+    """u = (0.2 y, -0.3 y), a compression with shear, linear (periodic in x): the Laplacian
+    form pushes the gas rows next to the liquid (their sums see the gas only); the corrected
+    form, the Laplacian less its linear part, leaves nothing in any gas row. The liquid's
+    rows are the Laplacian's either way."""
+    sims = {f: _gas_layers(f) for f in ("laplacian", form)}
+    acc = {}
+    for f, sim in sims.items():
+        p = sim.parts
+        p.v[:, 0], p.v[:, 1] = 0.2 * p.x[:, 1], -0.3 * p.x[:, 1]
+        sim.halo.update(p, ["v"])
+        acc[f] = _viscous(sim)
+    n = sims[form].parts.n_owned
+    gas = sims[form].parts.phase[:n] == GAS
+    if form == "laplacian":
+        assert np.abs(acc[form][gas]).max() > 1e-3
+    else:
+        assert np.abs(acc[form][gas]).max() < 1e-12
+    np.testing.assert_allclose(acc[form][~gas], acc["laplacian"][~gas], rtol=0, atol=1e-15)
+
+
+def test_the_gas_corrected_form_damps_noise_and_conserves_momentum():
+    """Random velocities: the corrected form still dissipates (``sum m u . a < 0``), at least
+    80% of the Laplacian's power (the noise is not linear), and the gas's pair forces stay
+    equal and opposite (the pair-averaged gradient): the gas's total force is zero."""
+    power = {}
+    for form in ("laplacian", "corrected"):
+        sim = _gas_layers(form)
+        p, n = sim.parts, sim.parts.n_owned
+        p.v[:] = np.random.default_rng(3).normal(scale=1e-2, size=p.v.shape)
+        sim.halo.update(p, ["v"])
+        a = _viscous(sim)
+        gas = p.phase[:n] == GAS
+        f = p.m[:n, None] * a
+        assert np.abs(f[gas].sum(axis=0)).max() < 1e-9 * np.abs(f[gas]).sum(), form
+        power[form] = np.sum(f[gas] * p.v[:n][gas])
+    assert power["laplacian"] < 0 and power["corrected"] < 0
+    assert power["corrected"] / power["laplacian"] > 0.8
+
+
+@pytest.mark.parametrize("phase, form", [("gas", "stress"), ("liquid", "corrected")])
+def test_each_phase_takes_only_its_own_viscous_forms(phase, form):
+    from cisph_par.errors import InputError
+    raw = {"scene": {"name": "forms", "dim": 2, "dx": 0.1},
+           "domain": {"lower": [0.0, 0.0], "upper": [1.0, 2.0]},
+           "region": [{"phase": "gas", "shape": {"type": "box", "lower": [0.0, 0.0],
+                                                   "upper": [1.0, 1.0]}},
+                      {"phase": "liquid", "shape": {"type": "box", "lower": [0.0, 1.0],
+                                                      "upper": [1.0, 2.0]}}],
+           "phase": {"liquid": {"model": "incompressible", "rho": 1000.0},
+                     "gas": {"model": "isothermal", "rho": 1.0, "c": 10.0}},
+           "ambient": {"p0": 100.0}, "time": {"t_end": 1.0, "output_interval": 0.5}}
+    raw["phase"][phase]["viscous_form"] = form
+    with pytest.raises(InputError, match="viscous_form"):
+        config.from_dict(raw)

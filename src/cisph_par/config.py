@@ -31,6 +31,9 @@ SHAPE_KEYS = {
     "polygon": ("file",),
 }
 LATTICES = ("auto", "square", "staggered", "rings")
+# [phase.X] viscous_form, per phase (physics/viscosity.py): the F_ab Laplacian, the liquid's
+# stress divergence, the gas's Laplacian less its linear part
+VISCOUS_FORMS = {"liquid": ("laplacian", "stress"), "gas": ("laplacian", "corrected")}
 RING_SHAPES = ("circle", "annulus", "sphere", "shell")   # "rings": shells in 3D
 WALL_SLIP = ("no-slip", "free-slip")
 
@@ -118,7 +121,7 @@ class Phase:
     nu: float = 0.0
     density_kernel: str = "quintic"    # gas only: the summation's kernel, or "scene"
     calibrate_mass: bool = True         # gas only: masses that make the initial density rho
-    viscous_form: str = "laplacian"     # liquid only: "laplacian" (F_ab) or "stress"
+    viscous_form: str = "laplacian"     # VISCOUS_FORMS: the liquid's and the gas's choices
 
 
 @dataclass(frozen=True)
@@ -359,8 +362,8 @@ def _phases(raw: dict, preset: dict) -> dict:
             else "scene"
         cal = p.take("calibrate_mass", _bool, preset["calibrate_mass"]) if name == "gas" \
             else False
-        form = p.take("viscous_form", _str, "laplacian", _one_of(("laplacian", "stress"))) \
-            if name == "liquid" else "laplacian"
+        form = p.take("viscous_form", _str, "laplacian", _one_of(VISCOUS_FORMS[name])) \
+            if name in VISCOUS_FORMS else "laplacian"
         p.done()
         out[name] = Phase(name, model, rho, c, nu, dk, cal, form)
     return out

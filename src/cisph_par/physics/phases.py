@@ -97,7 +97,10 @@ def _viscosity(cfg, treatments: dict):
                     ph[a].nu * ph[a].rho, ph[b].nu * ph[b].rho, ph[a].rho)
     if not any(nu > 0 for nu, _ in partners.values()) and not any(cross.values()):
         return None
-    return Viscosity(partners, cross)
+    gas = cfg.phases.get("gas")
+    linear_free = (PHASE_CODES["gas"],) if gas is not None and gas.viscous_form == "corrected" \
+        else ()
+    return Viscosity(partners, cross, linear_free)
 
 
 # With [phase.liquid] viscous_form = "stress" the liquid's nu is split: this share goes to the

@@ -5,6 +5,7 @@ import numpy as np
 
 from . import PairGeom
 from .model import Model
+from .numerics import inv_small
 
 
 def viscous_accel(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarray,
@@ -28,6 +29,39 @@ def viscous_accel(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarr
     from ..pairloops import viscous_sum
     return viscous_sum(g.i, g.j, nu_pair, vol, g.F, np.ascontiguousarray(v, float),
                        g.n_owned) / np.reshape(moment, (-1, 1))
+
+
+def linear_part(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarray,
+                moment: np.ndarray, rows: np.ndarray, exchange) -> np.ndarray:
+    """The share of :func:`viscous_accel` that a linear velocity field makes in the rows
+    ``rows`` (a mask over owned and ghost particles), ``sum_b 2 nu_ab V_b F_ab Lbar_ab r_ab / m``
+    with ``Lbar_ab = (L_a + L_b) / 2`` (``L_a`` alone where ``b`` is not such a row) and ``L_a``
+    the corrected velocity gradient over the row's viscous partners
+    (``D_a M_a^{-1}``, ``D_a = sum_b V_b (u_b - u_a) (x) grad_a W_ab``, ``M_a`` the Bonet–Lok
+    matrix over the same pairs), exact for a linear field on any support.
+
+    Why: on a full support the ``F_ab`` Laplacian of a linear field is zero, but a row whose
+    support is cut (a gas row next to the liquid: it sums the gas only) reads the field's
+    gradient as a force, a spurious normal stress ``~ mu u / h`` wherever the gas is
+    compressed or expanded (docs/validation.md, section 9.4). Taking this share away leaves
+    the Laplacian of what is not linear, the lattice noise the gas's viscosity is there to
+    damp; the pair average keeps the pair forces equal and opposite."""
+    from .numerics import correction_matrix, scatter_outer, scatter_sum
+    n, dim = g.n_owned, g.rij.shape[1]
+    sel = (nu_pair > 0.0) & rows[g.i]
+    i, j = g.i[sel], g.j[sel]
+    vg = vol[j][:, None] * g.gradw[sel]
+    D = scatter_outer(i, v[j] - v[i], vg, n)
+    M = correction_matrix(i, g.rij[sel], vg, n)
+    det = np.linalg.det(M)
+    ok = rows[:n] & (det > 1e-3)        # a full support has M = identity (det 1)
+    L = np.zeros((n, dim, dim))
+    L[ok] = np.einsum("akl,alm->akm", D[ok], inv_small(M[ok]))
+    full = np.stack([exchange(L[:, k, :]) for k in range(dim)], 1)    # owned + ghost rows
+    Lbar = 0.5 * (full[i] + np.where(rows[j][:, None, None], full[j], full[i]))
+    c = 2.0 * nu_pair[sel] * vol[j] * g.F[sel]
+    lin = c[:, None] * np.einsum("pkl,pl->pk", Lbar, g.rij[sel])
+    return scatter_sum(i, lin, n) / np.reshape(moment, (-1, 1))
 
 
 def pair_viscosity(phi: np.ndarray, phj: np.ndarray, nu: dict, cross: dict | None = None
@@ -67,9 +101,11 @@ class Viscosity(Model):
     name = "viscosity"
     substep = True
 
-    def __init__(self, partners: dict, cross: dict | None = None) -> None:
+    def __init__(self, partners: dict, cross: dict | None = None,
+                 linear_free: tuple = ()) -> None:
         from .. import GAS
         self.partners, self.cross = partners, cross or {}
+        self.linear_free = tuple(linear_free)   # row phase codes whose linear part is removed
         # each row phase's largest nu, the gas's apart: its limit binds the gas's step alone
         rows = {code: nu for code, (nu, _) in partners.items()}
         for (a, _), nu in self.cross.items():
@@ -95,7 +131,11 @@ class Viscosity(Model):
 
     def accel(self, sim, st) -> np.ndarray:
         nu = self.nu_pair if st.g.sub is None else self.nu_pair[st.g.sub]
-        return viscous_accel(st.g, sim.parts.v, st.vol, nu, sim.moment)
+        acc = viscous_accel(st.g, sim.parts.v, st.vol, nu, sim.moment)
+        if self.linear_free:
+            rows = np.isin(sim.parts.phase, self.linear_free)
+            acc -= linear_part(st.g, sim.parts.v, st.vol, nu, sim.moment, rows, sim.exchange)
+        return acc
 
 
 def liquid_stress(g: PairGeom, v: np.ndarray, vol: np.ndarray, rows: np.ndarray,
