@@ -84,8 +84,10 @@ def test_the_default_is_single_rate_but_the_planar_scenes_sub_step():
     10% (the circular bubble at dx 0.05, the collapse; docs/validation.md, section 13.9) and
     lowers both errors on the paper's planar bubble, whose scenes ship with it."""
     assert config.load(ROOT / "config" / "circular_rp_1000.toml").time.substeps == 1
-    for name in ("planar_rp_1000", "planar_rp_100", "planar_rp_10", "planar_rp_walls_1000"):
+    for name in ("planar_rp_1000", "planar_rp_100", "planar_rp_10"):
         assert config.load(ROOT / "config" / f"{name}.toml").time.substeps == 64, name
+    # the walled bubble sub-stepped is worse over its whole period (0.027 against 0.015)
+    assert config.load(ROOT / "config" / "planar_rp_walls_1000.toml").time.substeps == 1
 
 
 def test_one_substep_is_the_single_rate_step():

@@ -14,7 +14,7 @@ from cisph_par.physics.phases import STRESS_LAPLACIAN_SHARE
 from cisph_par.physics.viscosity import StressViscosity, Viscosity, interface_nu, liquid_stress
 
 
-def _layers(interface_viscosity: bool) -> Simulation:
+def _layers(interface_viscosity: bool, gas_form: str = "laplacian") -> Simulation:
     """Gas below liquid, periodic along x, no walls; mu_gas = 1, mu_liquid = 10."""
     raw = {"scene": {"name": "layers", "dim": 2, "dx": 0.1},
            "domain": {"lower": [0.0, 0.0], "upper": [1.0, 2.0], "periodic": [True, False]},
@@ -23,7 +23,8 @@ def _layers(interface_viscosity: bool) -> Simulation:
                       {"phase": "liquid", "shape": {"type": "box", "lower": [0.0, 1.0],
                                                       "upper": [1.0, 2.0]}}],
            "phase": {"liquid": {"model": "incompressible", "rho": 1000.0, "nu": 0.01},
-                     "gas": {"model": "isothermal", "rho": 100.0, "c": 10.0, "nu": 0.01}},
+                     "gas": {"model": "isothermal", "rho": 100.0, "c": 10.0, "nu": 0.01,
+                             "viscous_form": gas_form}},
            "physics": {"interface_viscosity": interface_viscosity},
            "ambient": {"p0": 10000.0}, "time": {"t_end": 1.0, "output_interval": 0.5},
            "output": {"diagnostics": ["conservation"]}}
@@ -141,18 +142,8 @@ def test_potential_flow_dissipates_two_mu_e_e():
 
 
 def _gas_layers(form: str) -> Simulation:
-    """Gas below liquid, periodic along x, the gas's viscous form ``form``."""
-    raw = {"scene": {"name": "layers", "dim": 2, "dx": 0.1},
-           "domain": {"lower": [0.0, 0.0], "upper": [1.0, 2.0], "periodic": [True, False]},
-           "region": [{"phase": "gas", "shape": {"type": "box", "lower": [0.0, 0.0],
-                                                   "upper": [1.0, 1.0]}},
-                      {"phase": "liquid", "shape": {"type": "box", "lower": [0.0, 1.0],
-                                                      "upper": [1.0, 2.0]}}],
-           "phase": {"liquid": {"model": "incompressible", "rho": 1000.0, "nu": 0.01},
-                     "gas": {"model": "isothermal", "rho": 100.0, "c": 10.0, "nu": 0.01,
-                             "viscous_form": form}},
-           "ambient": {"p0": 10000.0}, "time": {"t_end": 1.0, "output_interval": 0.5}}
-    return Simulation(config.from_dict(raw), MPI.COMM_SELF, [])
+    """:func:`_layers` without the interface term, the gas's viscous form ``form``."""
+    return _layers(False, form)
 
 
 @pytest.mark.parametrize("form", ["laplacian", "corrected"])
