@@ -86,7 +86,7 @@ def test_the_default_is_single_rate_but_the_planar_scenes_sub_step():
     assert config.load(ROOT / "config" / "circular_rp_1000.toml").time.substeps == 1
     for name in ("planar_rp_1000", "planar_rp_100", "planar_rp_10"):
         assert config.load(ROOT / "config" / f"{name}.toml").time.substeps == 64, name
-    # the walled bubble sub-stepped is worse over its whole period (0.027 against 0.015)
+    # the walled bubble sub-stepped is worse over its whole period (0.013 against 0.0034)
     assert config.load(ROOT / "config" / "planar_rp_walls_1000.toml").time.substeps == 1
 
 
