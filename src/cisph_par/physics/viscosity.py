@@ -5,7 +5,7 @@ import numpy as np
 
 from . import PairGeom
 from .model import Model
-from .numerics import inv_small
+from .numerics import correction_matrix, inv_small, scatter_outer, scatter_sum
 
 
 def viscous_accel(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarray,
@@ -31,6 +31,25 @@ def viscous_accel(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarr
                        g.n_owned) / np.reshape(moment, (-1, 1))
 
 
+def corrected_gradient(g: PairGeom, v: np.ndarray, vol: np.ndarray, sel: np.ndarray,
+                       rows: np.ndarray, min_det: float | None = None) -> np.ndarray:
+    """The corrected velocity gradient ``L_a = D_a M_a^{-1}`` (n, d, d) on the owned ``rows``
+    (a mask), ``D_a = sum_b V_b (u_b - u_a) (x) grad_a W_ab`` and ``M_a`` the Bonet–Lok matrix,
+    both over the pairs ``sel``: exact for a linear velocity field on any support. Zero
+    elsewhere, and (``min_det``) where ``det M_a`` is not above it."""
+    n, dim = g.n_owned, g.rij.shape[1]
+    i, j = g.i[sel], g.j[sel]
+    vg = vol[j][:, None] * g.gradw[sel]
+    D = scatter_outer(i, v[j] - v[i], vg, n)
+    M = correction_matrix(i, g.rij[sel], vg, n)
+    ok = rows.copy()
+    if min_det is not None:
+        ok[ok] = np.linalg.det(M[ok]) > min_det
+    L = np.zeros((n, dim, dim))
+    L[ok] = np.einsum("akl,alm->akm", D[ok], inv_small(M[ok]))
+    return L
+
+
 def linear_part(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarray,
                 moment: np.ndarray, rows: np.ndarray, exchange) -> np.ndarray:
     """The share of :func:`viscous_accel` that a linear velocity field makes in the rows
@@ -46,17 +65,11 @@ def linear_part(g: PairGeom, v: np.ndarray, vol: np.ndarray, nu_pair: np.ndarray
     compressed or expanded (docs/validation.md, section 9.4). Taking this share away leaves
     the Laplacian of what is not linear, the lattice noise the gas's viscosity is there to
     damp; the pair average keeps the pair forces equal and opposite."""
-    from .numerics import correction_matrix, scatter_outer, scatter_sum
     n, dim = g.n_owned, g.rij.shape[1]
     sel = (nu_pair > 0.0) & rows[g.i]
     i, j = g.i[sel], g.j[sel]
-    vg = vol[j][:, None] * g.gradw[sel]
-    D = scatter_outer(i, v[j] - v[i], vg, n)
-    M = correction_matrix(i, g.rij[sel], vg, n)
-    det = np.linalg.det(M)
-    ok = rows[:n] & (det > 1e-3)        # a full support has M = identity (det 1)
-    L = np.zeros((n, dim, dim))
-    L[ok] = np.einsum("akl,alm->akm", D[ok], inv_small(M[ok]))
+    # a full support has M = identity (det 1); a row with too few partners keeps L = 0
+    L = corrected_gradient(g, v, vol, sel, rows[:n], min_det=1e-3)
     full = np.stack([exchange(L[:, k, :]) for k in range(dim)], 1)    # owned + ghost rows
     Lbar = 0.5 * (full[i] + np.where(rows[j][:, None, None], full[j], full[i]))
     c = 2.0 * nu_pair[sel] * vol[j] * g.F[sel]
@@ -146,17 +159,9 @@ def liquid_stress(g: PairGeom, v: np.ndarray, vol: np.ndarray, rows: np.ndarray,
     wall neighbours (at the wall's velocity; ``no_slip`` per pair), ``M_a`` the Bonet–Lok
     matrix over the same neighbours: exact for a linear velocity field on any support."""
     from .. import LIQUID, WALL
-    from .numerics import correction_matrix, inv_small, scatter_outer
-    n, dim = g.n_owned, g.rij.shape[1]
     sel = rows[g.i] & ((g.phj == LIQUID) | ((g.phj == WALL) & no_slip))
-    i = g.i[sel]
-    vg = vol[g.j[sel]][:, None] * g.gradw[sel]
-    D = scatter_outer(i, v[g.j[sel]] - v[i], vg, n)
-    M = correction_matrix(i, g.rij[sel], vg, n)
-    out = np.zeros((n, dim, dim))
-    L = np.einsum("akl,alm->akm", D[rows], inv_small(M[rows]))
-    out[rows] = mu * (L + np.transpose(L, (0, 2, 1)))
-    return out
+    L = corrected_gradient(g, v, vol, sel, rows)
+    return mu * (L + np.transpose(L, (0, 2, 1)))
 
 
 class StressViscosity(Model):
@@ -194,7 +199,6 @@ class StressViscosity(Model):
 
     def accel(self, sim, st) -> np.ndarray:
         from .. import LIQUID, WALL
-        from .numerics import scatter_sum
         g, parts, n, dim = st.g, sim.parts, sim.parts.n_owned, sim.dim
         liq = parts.phase[:n] == LIQUID
         sig = liquid_stress(g, parts.v, st.vol, liq, self.mu, self.no_slip)
